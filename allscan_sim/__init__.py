@@ -1,0 +1,1 @@
+"""allscan_sim"""

@@ -1,0 +1,89 @@
+"""The MuJoCo scanning cell: loads ``models/scene.xml`` and exposes its names and poses.
+
+Models are composed with MuJoCo's own ``mujoco.MjSpec`` (loaded from the shipped MJCF, edited
+in place, compiled). dm_control.mjcf was evaluated first: it cannot parse MJCF elements newer
+than its schema (e.g. ``<model>``/``<attach>``), and mjSpec is maintained with the compiler
+itself and takes meshes straight from numpy arrays, so it is the one used here.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from .errors import ModelError
+
+JOINT_NAMES: tuple[str, ...] = tuple(f"joint{i}" for i in range(1, 7))
+SCANNER_BODY = "metrascan_r"
+PART = "part"  # body, site and (for primitives) geom name of the part
+# Site names: the same strings name the frames in kinematics and the Rerun entities.
+SITES = ("base", "flange", "scanner", "beam", "emitter", "camera_left", "camera_right", "part")
+# Geom groups (scene.xml): rays and coverage address the part by its group.
+GROUP_FLOOR, GROUP_PART, GROUP_VISUAL, GROUP_COLLISION, GROUP_SITES = 0, 1, 2, 3, 4
+
+
+def models_dir() -> Path:
+    """Directory of the shipped MJCF files (``models/`` of the repository)."""
+    return Path(str(importlib.resources.files("allscan_sim.models")))
+
+
+def scene_path() -> Path:
+    """Path of ``scene.xml``: robot + scanner + floor + lights + the thesis sphere."""
+    return models_dir() / "scene.xml"
+
+
+def load_scene_spec(path: Path | None = None) -> mujoco.MjSpec:
+    """The cell as an editable ``MjSpec`` (from ``scene.xml`` unless ``path`` is given)."""
+    path = scene_path() if path is None else Path(path)
+    try:
+        return mujoco.MjSpec.from_file(str(path))
+    except ValueError as exc:  # MuJoCo reports parse errors as ValueError
+        raise ModelError(f"{path}: {exc}".replace("\n", " ")) from exc
+
+
+def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    """Compile ``spec``; a compiler error becomes a one-line :class:`ModelError`."""
+    try:
+        return spec.compile()
+    except ValueError as exc:
+        raise ModelError(f"MJCF compile error: {exc}".replace("\n", " ")) from exc
+
+
+@dataclass
+class Cell:
+    """A compiled cell: model, data and the ids the simulation needs."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+
+    @classmethod
+    def from_spec(cls, spec: mujoco.MjSpec) -> Cell:
+        model = compile_spec(spec)
+        return cls(model, mujoco.MjData(model))
+
+    @classmethod
+    def default(cls) -> Cell:
+        """The cell of ``scene.xml`` as shipped."""
+        return cls.from_spec(load_scene_spec())
+
+    def __post_init__(self) -> None:
+        self.qpos_adr = np.array([self.model.joint(n).qposadr[0] for n in JOINT_NAMES])
+        self.scanner_body = self.model.body(SCANNER_BODY).id
+        self.part_body = self.model.body(PART).id
+
+    def set_joints(self, q) -> None:
+        """Set the six joint angles (rad, DH convention) and update the kinematics."""
+        self.data.qpos[self.qpos_adr] = q
+        mujoco.mj_kinematics(self.model, self.data)
+
+    def site_pose(self, name: str) -> np.ndarray:
+        """``world_from_site`` (4, 4) at the current kinematics."""
+        site = self.data.site(name)
+        pose = np.eye(4)
+        pose[:3, :3] = site.xmat.reshape(3, 3)
+        pose[:3, 3] = site.xpos
+        return pose

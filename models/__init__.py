@@ -1,0 +1,1 @@
+"""MJCF models of the cell, shipped inside the package as allscan_sim.models."""

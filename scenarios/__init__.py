@@ -1,0 +1,1 @@
+"""Example scenario files, shipped inside the package as allscan_sim.scenarios."""

@@ -1,0 +1,43 @@
+"""Every script in scripts/ runs once on a small case."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+SCRIPTS = Path(__file__).resolve().parent.parent / "scripts"
+
+
+def run_script(name: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(SCRIPTS / name), *args], capture_output=True, text=True, timeout=600, check=False
+    )
+
+
+def test_render_cell_writes_a_picture_of_the_robot(tmp_path):
+    out = tmp_path / "cell.png"
+    result = run_script("render_cell.py", "--out", str(out), "--width", "320", "--height", "240")
+    assert result.returncode == 0, result.stderr
+    image = np.asarray(Image.open(out))
+    assert image.shape == (240, 320, 3)
+    yellow = (image[..., 0] > 180) & (image[..., 1] > 130) & (image[..., 2] < 80)
+    assert yellow.mean() > 0.01  # the FANUC-yellow robot is in the picture
+
+
+def test_render_cell_rejects_an_unknown_keyframe(tmp_path):
+    result = run_script("render_cell.py", "--out", str(tmp_path / "x.png"), "--keyframe", "nope")
+    assert result.returncode == 2
+    assert "--keyframe 'nope' not found; valid choices: home, beam_down" in result.stderr
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_bench_quick_runs_and_writes_markdown(tmp_path):
+    out = tmp_path / "BENCH.md"
+    result = run_script("bench.py", "--quick", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    text = out.read_text()
+    assert "## Kinematics" in text and "py-opw-kinematics" in text and "cores usable" in text
