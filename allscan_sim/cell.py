@@ -16,6 +16,8 @@ import mujoco
 import numpy as np
 
 from .errors import ModelError
+from .kinematics import SCANNER_LENGTH
+from .surfaces import MeshSurface, Sphere
 
 JOINT_NAMES: tuple[str, ...] = tuple(f"joint{i}" for i in range(1, 7))
 SCANNER_BODY = "metrascan_r"
@@ -53,6 +55,32 @@ def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:
         raise ModelError(f"MJCF compile error: {exc}".replace("\n", " ")) from exc
 
 
+def set_part(spec: mujoco.MjSpec, part: Sphere | MeshSurface) -> None:
+    """Replace the part of ``spec`` by ``part`` (a primitive sphere or a mesh, world frame)."""
+    body, geom = spec.body(PART), spec.geom(PART)
+    if isinstance(part, Sphere):
+        body.pos = part.center
+        geom.type = mujoco.mjtGeom.mjGEOM_SPHERE
+        geom.size = [part.radius, 0.0, 0.0]
+        return
+    body.pos = [0.0, 0.0, 0.0]
+    spec.add_mesh(
+        name=PART,
+        uservert=np.asarray(part.mesh.vertices, dtype=np.float32).ravel().tolist(),
+        userface=np.asarray(part.mesh.faces, dtype=np.int32).ravel().tolist(),
+    )
+    geom.type = mujoco.mjtGeom.mjGEOM_MESH
+    geom.meshname = PART
+
+
+def set_scanner_sites(spec: mujoco.MjSpec, *, standoff: float, camera_offsets: np.ndarray) -> None:
+    """Move the ``beam`` site to ``standoff`` (m) beyond the scanner reference and the camera
+    sites to ``camera_offsets`` ((2, 3) m, scanner frame, relative to the scanner reference)."""
+    spec.site("beam").pos = [0.0, 0.0, SCANNER_LENGTH + standoff]
+    for name, offset in zip(("camera_left", "camera_right"), camera_offsets, strict=True):
+        spec.site(name).pos = np.asarray(offset) + [0.0, 0.0, SCANNER_LENGTH]
+
+
 @dataclass
 class Cell:
     """A compiled cell: model, data and the ids the simulation needs."""
@@ -64,6 +92,14 @@ class Cell:
     def from_spec(cls, spec: mujoco.MjSpec) -> Cell:
         model = compile_spec(spec)
         return cls(model, mujoco.MjData(model))
+
+    @classmethod
+    def with_part(cls, part: Sphere | MeshSurface, *, standoff: float, camera_offsets: np.ndarray) -> Cell:
+        """The shipped cell with ``part`` in place of the sphere and the scanner's sites moved."""
+        spec = load_scene_spec()
+        set_part(spec, part)
+        set_scanner_sites(spec, standoff=standoff, camera_offsets=camera_offsets)
+        return cls.from_spec(spec)
 
     @classmethod
     def default(cls) -> Cell:

@@ -41,3 +41,15 @@ def test_bench_quick_runs_and_writes_markdown(tmp_path):
     assert result.returncode == 0, result.stderr
     text = out.read_text()
     assert "## Kinematics" in text and "py-opw-kinematics" in text and "cores usable" in text
+
+
+def test_make_parts_regenerates_the_committed_hub(tmp_path):
+    result = run_script("make_parts.py", "--out", str(tmp_path))
+    assert result.returncode == 0, result.stderr
+    import trimesh
+
+    fresh = trimesh.load(tmp_path / "hub.stl")
+    committed = trimesh.load(SCRIPTS.parent / "scenarios" / "parts" / "hub.stl")
+    assert fresh.is_watertight
+    np.testing.assert_allclose(fresh.vertices, committed.vertices, atol=1e-4)
+    np.testing.assert_array_equal(fresh.faces, committed.faces)

@@ -1,0 +1,144 @@
+"""The ``allscan`` command.
+
+    allscan run [SCENARIO] --out DIR [--seed N] [--no-rrd]   simulate a scan, write outputs
+    allscan defaults                                          print every scenario key and default
+
+Exit codes: 0 all checks passed, 1 a check failed, 2 invalid input (one-line message),
+130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .errors import AllscanError
+
+EXIT_OK, EXIT_CHECK_FAILED, EXIT_INVALID, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+EPILOG = """\
+outputs (in --out DIR, written atomically):
+  metrics.json  metrics, the resolved scenario, each check with value, threshold, pass/fail
+  cloud.ply     accepted points (m, world frame) with normal, incidence, stand-off error, frame
+  joints.csv    per frame: time, q1..q6 (deg, DH), FANUC J3, waypoint and its status
+  scan.rrd      Rerun recording (skip with --no-rrd)
+
+exit codes: 0 all checks passed, 1 a check failed, 2 invalid input, 130 interrupted
+"""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse's own errors: one line, exit 2
+        self.exit(EXIT_INVALID, f"allscan: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="allscan",
+        description="Simulate scan paths of a FANUC S-430iW with a MetraSCAN-R laser line scanner in MuJoCo.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    run = sub.add_parser(
+        "run",
+        help="simulate a scenario and write its outputs",
+        description="Simulate the scan of SCENARIO (a TOML file; none: the embedded default)"
+        " and write its outputs.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    run.add_argument(
+        "scenario", nargs="?", type=Path, help="scenario TOML file (default: the embedded default scenario)"
+    )
+    run.add_argument(
+        "--out", type=Path, required=True, metavar="DIR", help="output directory (created if needed)"
+    )
+    run.add_argument("--seed", type=int, help="override scanner.seed (the noise seed)")
+    run.add_argument("--no-rrd", action="store_true", help="do not write the Rerun recording scan.rrd")
+    run.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    sub.add_parser("defaults", help="print every scenario key with its default, as TOML")
+    return parser
+
+
+def _progress(enabled: bool):
+    if not enabled:
+        return None, lambda: None
+    from tqdm import tqdm
+
+    bar = tqdm(total=0, unit="frame", desc="scanning", file=sys.stderr, leave=False)
+
+    def update(done: int, total: int) -> None:
+        bar.total = total
+        bar.n = done
+        if done == total or done % 50 == 0:
+            bar.refresh()
+
+    return update, bar.close
+
+
+def _summary(run, files) -> str:
+    m = run.metrics
+    wp = m["waypoints"]
+    lines = [
+        f"scenario {run.scenario.name}: coverage {m['coverage']:.1%} of {m['target_area_mm2'] / 1e6:.3f} m², "
+        f"{m['points']:,} points, density median {m['density_per_mm2']['median']:.3f} /mm²",
+        f"waypoints: {wp['reached']} reached, {wp['tilted']} tilted (max {wp['max_tilt_deg'] or 0:.1f}°), "
+        f"{wp['unreachable']} unreachable, {wp['collision']} in collision; "
+        f"scan {m['scan_time_s']:.1f} s + travel {m['travel_time_s']:.1f} s, "
+        f"simulated in {m['wall_time_s']['total']:.1f} s",
+    ]
+    for entry in wp["unreachable_list"][:5]:
+        where = (
+            f"alpha {entry['alpha_deg']}°, beta {entry['beta_deg']}°"
+            if "alpha_deg" in entry
+            else f"at {entry['position_mm']} mm"
+        )
+        lines.append(f"  unreachable waypoint {entry['waypoint']}: {where} ({entry['reason']})")
+    if len(wp["unreachable_list"]) > 5:
+        lines.append(f"  ... and {len(wp['unreachable_list']) - 5} more (metrics.json)")
+    for check in run.checks:
+        mark = "PASS" if check["passed"] else "FAIL"
+        lines.append(f"{mark} {check['name']}: {check['value']:.4g} {check['op']} {check['threshold']:g}")
+    lines.append("wrote " + ", ".join(str(f) for f in files))
+    return "\n".join(lines)
+
+
+def _run(args) -> int:
+    from .outputs import prepare_output_dir
+    from .runner import run_scenario, write_run
+    from .scenario import Scenario
+
+    scenario = Scenario.load(args.scenario, seed=args.seed)
+    out_dir = prepare_output_dir(args.out)
+    progress, close = _progress(not args.quiet and sys.stderr.isatty())
+    try:
+        run = run_scenario(scenario, progress=progress)
+    finally:
+        close()
+    files = write_run(run, out_dir, recording=not args.no_rrd)
+    if not args.quiet:
+        print(_summary(run, files))
+    failed = [c["name"] for c in run.checks if not c["passed"]]
+    if failed:
+        print(f"allscan: checks failed: {', '.join(failed)}", file=sys.stderr)
+        return EXIT_CHECK_FAILED
+    return EXIT_OK
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "defaults":
+            from .scenario import defaults_toml
+
+            print(defaults_toml())
+            return EXIT_OK
+        return _run(args)
+    except AllscanError as exc:
+        print(f"allscan: error: {exc}", file=sys.stderr)
+        return EXIT_INVALID
+    except KeyboardInterrupt:
+        print("allscan: interrupted; no outputs were changed", file=sys.stderr)
+        return EXIT_INTERRUPTED

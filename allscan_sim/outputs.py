@@ -1,0 +1,127 @@
+"""Run outputs: cloud.ply, joints.csv, metrics.json (and scan.rrd), written atomically.
+
+Every file is written to a temporary directory next to its destination and moved into place
+with ``os.replace`` only after all of them are complete, so an interrupted or failed run leaves
+the previous outputs (or none), never a truncated file.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from plyfile import PlyData, PlyElement
+
+from . import kinematics
+from .errors import AllscanError
+from .simulate import WAYPOINT_STATUSES, ScanResult
+
+CLOUD, JOINTS, METRICS, RECORDING = "cloud.ply", "joints.csv", "metrics.json", "scan.rrd"
+
+
+def prepare_output_dir(path: Path) -> Path:
+    """Create ``path`` if needed; a clear error if it is a file or not writable."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise AllscanError(f"--out: {path} exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise AllscanError(f"--out: cannot create {path}: {exc.strerror}") from exc
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise AllscanError(f"--out: {path} is not writable")
+    return path
+
+
+def write_cloud_ply(path: Path, result: ScanResult) -> None:
+    """Binary little-endian PLY: x y z (double, m, world), nx ny nz, incidence_deg,
+    standoff_error_mm (float) and frame (int) per point."""
+    fields = [
+        ("x", "f8"),
+        ("y", "f8"),
+        ("z", "f8"),
+        ("nx", "f4"),
+        ("ny", "f4"),
+        ("nz", "f4"),
+        ("incidence_deg", "f4"),
+        ("standoff_error_mm", "f4"),
+        ("frame", "i4"),
+    ]
+    vertex = np.empty(len(result.points), dtype=fields)
+    vertex["x"], vertex["y"], vertex["z"] = result.points.T
+    vertex["nx"], vertex["ny"], vertex["nz"] = result.normals.T
+    vertex["incidence_deg"] = np.degrees(result.incidence)
+    vertex["standoff_error_mm"] = result.standoff_error * 1e3
+    vertex["frame"] = result.point_frame
+    PlyData(
+        [PlyElement.describe(vertex, "vertex")],
+        byte_order="<",
+        comments=["allscan_sim point cloud, metres, world frame"],
+    ).write(str(path))
+
+
+def write_joints_csv(path: Path, result: ScanResult) -> None:
+    """One row per frame: time, DH joint angles and the FANUC controller's J3, in degrees."""
+    tr = result.trajectory
+    q_deg = np.degrees(tr.q)
+    j3_fanuc = np.degrees(kinematics.to_fanuc_joints(tr.q)[:, 2])
+    status = np.array([WAYPOINT_STATUSES[s] for s in result.waypoint_status] + [""])
+    with open(path, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(
+            [
+                "frame",
+                "time_s",
+                "scanning",
+                *(f"q{i}_deg" for i in range(1, 7)),
+                "fanuc_j3_deg",
+                "waypoint",
+                "waypoint_status",
+                "reachable",
+                "collision",
+            ]
+        )
+        for f in range(len(tr.q)):
+            angles = [f"{v:.6f}" for v in q_deg[f]] if tr.reachable[f] else [""] * 6
+            writer.writerow(
+                [
+                    f,
+                    f"{tr.time[f]:.6f}",
+                    int(tr.scanning[f]),
+                    *angles,
+                    f"{j3_fanuc[f]:.6f}" if tr.reachable[f] else "",
+                    tr.waypoint[f] if tr.waypoint[f] >= 0 else "",
+                    status[tr.waypoint[f]],
+                    int(tr.reachable[f]),
+                    int(result.collision_frames[f]),
+                ]
+            )
+
+
+def write_metrics_json(path: Path, document: dict) -> None:
+    with open(path, "w") as handle:
+        json.dump(document, handle, indent=2, allow_nan=False)
+        handle.write("\n")
+
+
+def write_outputs(out_dir: Path, writers: dict[str, Callable[[Path], None]]) -> list[Path]:
+    """Run ``writers`` (file name -> function writing that file) into a temporary directory in
+    ``out_dir``, then move every file into place. Returns the final paths."""
+    out_dir = Path(out_dir)
+    staging = Path(tempfile.mkdtemp(prefix=".allscan-", dir=out_dir))
+    try:
+        for name, write in writers.items():
+            write(staging / name)
+        final = []
+        for name in writers:
+            os.replace(staging / name, out_dir / name)
+            final.append(out_dir / name)
+        return final
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)

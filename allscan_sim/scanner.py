@@ -1,0 +1,221 @@
+"""The laser line scanner: its spec, its laser fan, and the point cloud of one frame.
+
+A frame casts the laser fan from the emitter with ``mj_multiRay`` and keeps a hit only if it
+(1) hits the part first, (2) lies within the depth of field around the stand-off, (3) has an
+incidence angle within the limit, and (4) is seen by the required camera(s): a witness ray from
+the camera centre reaches it unobstructed (``mj_multiRay`` again). Every rejected ray is counted
+under the first reason it fails. Range noise is Gaussian along the laser ray, sigma growing with
+incidence as ``noise / cos(incidence)`` and truncated at 4 sigma (the scanner drops outliers),
+drawn from a generator seeded by (seed, frame index) so a frame's noise does not depend on which
+frames ran before it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import mujoco
+import numpy as np
+
+from . import cell as cellmod
+from .cell import Cell
+from .errors import ScenarioError
+
+REJECT_REASONS: tuple[str, ...] = ("no_hit", "not_part", "depth_of_field", "incidence", "camera_occluded")
+CAMERA_SITES: tuple[str, ...] = ("camera_left", "camera_right")
+
+
+@dataclass(frozen=True)
+class LaserLineScanner:
+    """Scanner spec, SI units. No MetraSCAN-R datasheet is available: defaults are documented
+    estimates (MetraSCAN 3D class: ~250 mm stripe, ~250 mm depth of field, tens of µm noise).
+    Depths are measured along the scanner's z axis from the scanner reference.
+
+    The laser lines lie in planes through the scanner's approach axis z and cross at the beam
+    point (the stand-off); with ``lines`` > 1 they are spread evenly over ``cross_angle`` about
+    the scanner's x axis (two lines: an X of +-cross_angle/2). Cameras sit on the scanner's y
+    axis, +-baseline/2 from the emitter, in the scanner reference plane.
+    """
+
+    standoff: float = 0.400  # m, scanner reference to the laser-line crossing (thesis, Table 2)
+    depth_of_field: tuple[float, float] = (0.275, 0.525)  # m, (near, far) depth from the reference
+    stripe_length: float = 0.250  # m, length of each laser line at the stand-off
+    points_per_line: int = 200
+    lines: int = 2
+    cross_angle: float = np.radians(60.0)  # rad, angle between the outermost lines
+    frame_rate: float = 30.0  # Hz
+    max_incidence: float = np.radians(60.0)  # rad, laser ray vs surface normal
+    camera_baseline: float = 0.320  # m, distance between the two cameras
+    cameras_required: Literal["one", "both"] = "both"
+    noise: float = 25e-6  # m, range noise sigma at normal incidence
+    seed: int = 1
+    line_angles: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        near, far = self.depth_of_field
+        if not near < self.standoff < far:
+            raise ScenarioError(
+                f"scanner.standoff_mm: {self.standoff * 1e3:g} lies outside the depth of field "
+                f"[{near * 1e3:g}, {far * 1e3:g}] mm"
+            )
+        if self.lines == 1:
+            angles = np.zeros(1)
+        else:
+            angles = np.linspace(-0.5 * self.cross_angle, 0.5 * self.cross_angle, self.lines)
+        angles.flags.writeable = False
+        object.__setattr__(self, "line_angles", angles)
+
+    @property
+    def rays_per_frame(self) -> int:
+        return self.lines * self.points_per_line
+
+    @property
+    def swath_width(self) -> float:
+        """Width (m) across the travel direction covered by the lines at the stand-off."""
+        return self.stripe_length * float(np.min(np.cos(self.line_angles)))
+
+    def fan_in_scanner(self) -> np.ndarray:
+        """Unit ray directions (lines * points_per_line, 3) in the scanner frame, from the emitter
+        (scanner reference) to evenly spaced points of each line at the stand-off."""
+        s = np.linspace(-0.5, 0.5, self.points_per_line) * self.stripe_length
+        along = np.stack([np.cos(self.line_angles), np.sin(self.line_angles), np.zeros(self.lines)], axis=-1)
+        targets = s[None, :, None] * along[:, None, :]
+        targets[..., 2] = self.standoff
+        targets = targets.reshape(-1, 3)
+        return targets / np.linalg.norm(targets, axis=-1, keepdims=True)
+
+    def camera_offsets(self) -> np.ndarray:
+        """Camera centres (2, 3) in the scanner frame, relative to the scanner reference."""
+        half = 0.5 * self.camera_baseline
+        return np.array([[0.0, half, 0.0], [0.0, -half, 0.0]])
+
+
+NOISE_TRUNCATION = 4.0  # range noise beyond 4 sigma counts as an outlier the scanner rejects
+
+
+def truncated_normal(rng: np.random.Generator, n: int, bound: float = NOISE_TRUNCATION) -> np.ndarray:
+    """n standard normal samples conditioned on |x| <= bound (rejection sampling)."""
+    x = rng.standard_normal(n)
+    bad = np.abs(x) > bound
+    while bad.any():
+        x[bad] = rng.standard_normal(int(bad.sum()))
+        bad = np.abs(x) > bound
+    return x
+
+
+@dataclass
+class ScanFrame:
+    """Accepted points of one frame (K,) and the rejection counts of all its rays."""
+
+    points: np.ndarray  # (K, 3) measured points, world frame, m
+    normals: np.ndarray  # (K, 3) surface normals at the true hits
+    incidence: np.ndarray  # (K,) rad, laser ray vs surface normal
+    standoff_error: np.ndarray  # (K,) m, depth along the scanner axis minus the stand-off
+    rejected: dict[str, int]  # reason -> count (REJECT_REASONS)
+    hits: np.ndarray  # (R, 3) true hit of every ray (NaN where none), for drawing the laser lines
+    accepted: np.ndarray  # (R,) bool
+
+
+class RayCaster:
+    """Casts one frame's laser fan and witness rays in a cell. Reuses its buffers between frames."""
+
+    def __init__(self, cell: Cell, spec: LaserLineScanner):
+        self.cell, self.spec = cell, spec
+        self.fan = spec.fan_in_scanner()
+        rays = len(self.fan)
+        self._geomid = np.empty(rays, dtype=np.int32)
+        self._dist = np.empty(rays)
+        self._normal = np.empty((rays, 3))
+        # Rays see the floor, the part and the robot's collision geoms, never the visual copies.
+        self.geomgroup = np.zeros(6, dtype=np.uint8)
+        self.geomgroup[[cellmod.GROUP_FLOOR, cellmod.GROUP_PART, cellmod.GROUP_COLLISION]] = 1
+        self.part_geoms = np.flatnonzero(cell.model.geom_group == cellmod.GROUP_PART)
+        self.rays_cast = 0  # laser and witness rays cast so far
+
+    def cast(self, origin: np.ndarray, directions: np.ndarray, *, cutoff: float = mujoco.mjMAXVAL):
+        """``mj_multiRay`` from ``origin`` (3,) along unit ``directions`` (n, 3), scanner excluded.
+
+        Returns (dist (n,), geomid (n,), normal (n, 3)) views; dist is -1 and geomid -1 on a miss.
+        """
+        n = len(directions)
+        if n > len(self._dist):
+            self._geomid = np.empty(n, dtype=np.int32)
+            self._dist = np.empty(n)
+            self._normal = np.empty((n, 3))
+        geomid, dist, normal = self._geomid[:n], self._dist[:n], self._normal[:n]
+        self.rays_cast += n
+        m, d = self.cell.model, self.cell.data
+        mujoco.mj_multiRay(
+            m,
+            d,
+            origin,
+            np.ascontiguousarray(directions).ravel(),
+            self.geomgroup,
+            1,
+            self.cell.scanner_body,
+            geomid,
+            dist,
+            normal.reshape(-1),
+            n,
+            cutoff,
+        )
+        return dist, geomid, normal
+
+    def scan(self, frame_index: int) -> ScanFrame:
+        """Scan at the cell's current kinematics (call ``cell.set_joints`` first)."""
+        spec = self.spec
+        scanner = self.cell.site_pose("scanner")
+        rot, origin = scanner[:3, :3], scanner[:3, 3]
+        directions = self.fan @ rot.T
+        dist, geomid, normal = (a.copy() for a in self.cast(origin, directions))
+        rays = len(directions)
+        reason = np.full(rays, -1)  # index into REJECT_REASONS, -1 = accepted
+
+        def reject(mask: np.ndarray, code: int) -> None:
+            reason[(reason < 0) & mask] = code
+
+        reject(geomid < 0, 0)
+        reject(~np.isin(geomid, self.part_geoms), 1)
+        hits = origin + np.where(dist[:, None] >= 0, dist[:, None], np.nan) * directions
+        depth = dist * (directions @ rot[:, 2])  # along the scanner axis
+        standoff_error = depth - spec.standoff
+        reject((depth < spec.depth_of_field[0]) | (depth > spec.depth_of_field[1]), 2)
+        cos_incidence = -np.sum(directions * normal, axis=-1)
+        incidence = np.arccos(np.clip(cos_incidence, -1.0, 1.0))
+        reject(incidence > spec.max_incidence, 3)
+
+        candidates = np.flatnonzero(reason < 0)
+        if len(candidates):
+            seen = np.zeros((len(CAMERA_SITES), len(candidates)), dtype=bool)
+            for k, camera in enumerate(origin + spec.camera_offsets() @ rot.T):
+                seen[k] = self._visible_from(camera, hits[candidates], normal[candidates])
+            visible = seen.all(axis=0) if spec.cameras_required == "both" else seen.any(axis=0)
+            reason[candidates[~visible]] = 4
+
+        accepted = reason < 0
+        sigma = spec.noise / np.maximum(cos_incidence[accepted], 1e-6)
+        noise = truncated_normal(np.random.default_rng([spec.seed, frame_index]), int(accepted.sum())) * sigma
+        measured = hits[accepted] + noise[:, None] * directions[accepted]
+        counts = np.bincount(reason[~accepted], minlength=len(REJECT_REASONS))
+        return ScanFrame(
+            points=measured,
+            normals=normal[accepted],
+            incidence=incidence[accepted],
+            standoff_error=standoff_error[accepted],
+            rejected=dict(zip(REJECT_REASONS, counts.tolist(), strict=True)),
+            hits=hits,
+            accepted=accepted,
+        )
+
+    def _visible_from(self, camera: np.ndarray, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """True where a witness ray from ``camera`` reaches ``points`` (n, 3) unobstructed and the
+        camera is on the front side of the surface."""
+        offset = points - camera
+        distance = np.linalg.norm(offset, axis=-1)
+        directions = offset / distance[:, None]
+        dist, _, _ = self.cast(camera, directions)
+        tolerance = 1e-6 + 1e-6 * distance
+        unobstructed = (dist < 0) | (dist >= distance - tolerance)
+        front = np.sum(normals * directions, axis=-1) < 0
+        return unobstructed & front

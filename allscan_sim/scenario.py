@@ -1,0 +1,491 @@
+"""Scenario files: TOML (mm, degrees, units in key names) -> a validated :class:`Scenario` (SI).
+
+``SCHEMA`` below is the one place where every key, its default, its unit and its valid range
+are defined; ``allscan defaults`` prints it as a commented TOML file. Validation errors are
+one-line :class:`ScenarioError` messages naming the key (``table.key``) and what is allowed.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib.resources
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .coverage import Checks
+from .errors import ScenarioError
+from .paths import Waypoints, meridians, raster, rings, sphere_waypoints
+from .scanner import LaserLineScanner
+from .surfaces import MeshSurface, Sphere, TargetCells
+
+MM, DEG = 1e-3, np.pi / 180.0
+UNIT_SCALE = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "in": 0.0254}
+SPHERE_STRATEGIES = ("rings", "meridians", "waypoints")
+MAX_PART_SIZE = 10.0  # m: a part larger than this in the declared unit is almost surely a unit error
+MIN_PART_SIZE = 0.005  # m
+
+
+@dataclass(frozen=True)
+class Key:
+    """One scenario key: kind, default, doc; numeric bounds (inclusive unless ``open_*``),
+    choices for strings, and ``only`` = the component type it applies to (None: all)."""
+
+    kind: str  # float | int | str | vec3 | pairs | box | list2
+    default: Any
+    doc: str
+    low: float | None = None
+    high: float | None = None
+    open_low: bool = False
+    open_high: bool = False
+    choices: tuple[str, ...] | None = None
+    only: str | None = None
+
+
+POSE = {
+    "position_mm": Key("vec3", [1800.0, 0.0, 0.0], "part origin in the world (robot base) frame"),
+    "wpr_deg": Key("vec3", [0.0, 0.0, 0.0], "FANUC W, P, R: rotations about fixed x, y, z"),
+}
+
+SCHEMA: dict[str, dict[str, Key | dict]] = {
+    "component": {
+        "type": Key("str", "sphere", "part kind", choices=("sphere", "mesh")),
+        "radius_mm": Key(
+            "float", 635.8, "sphere radius (thesis: 635.8)", low=0, open_low=True, only="sphere"
+        ),
+        "center_mm": Key("vec3", [1800.0, 0.0, 0.0], "sphere centre, world frame", only="sphere"),
+        "path": Key("str", "", "mesh file (STL, OBJ, PLY), relative to the scenario file", only="mesh"),
+        "unit": Key("str", "mm", "length unit of the mesh file", choices=tuple(UNIT_SCALE), only="mesh"),
+        "pose": {**POSE, "_only": "mesh"},
+    },
+    "path": {
+        "strategy": Key(
+            "str",
+            "rings",
+            "rings | meridians | waypoints (sphere) or raster (any part)",
+            choices=(*SPHERE_STRATEGIES, "raster"),
+        ),
+        "beta_max_deg": Key(
+            "float", 45.0, "rings/meridians: polar extent to cover", low=0, high=180, open_low=True
+        ),
+        "overlap": Key(
+            "float", 0.2, "fraction of the swath shared by neighbouring passes", low=0, high=1, open_high=True
+        ),
+        "speed_mm_s": Key("float", 100.0, "scan speed along the path", low=0, high=2000, open_low=True),
+        "max_tilt_deg": Key(
+            "float", 30.0, "largest tilt from the normal searched when unreachable", low=0, high=60
+        ),
+        "waypoint_spacing_mm": Key("float", 20.0, "spacing of the path's waypoints", low=0.1, high=1000),
+        "waypoints_deg": Key("pairs", [], "strategy = waypoints: [[alpha, beta], ...] on the sphere"),
+        "direction": Key("vec3", [1.0, 0.0, 0.0], "strategy = raster: pass direction (horizontal)"),
+    },
+    "scanner": {
+        "standoff_mm": Key(
+            "float", 400.0, "scanner reference to the laser-line crossing (thesis)", low=0, open_low=True
+        ),
+        "depth_of_field_mm": Key(
+            "list2", [275.0, 525.0], "[near, far] depth from the scanner reference", low=0
+        ),
+        "stripe_length_mm": Key(
+            "float", 250.0, "length of a laser line at the stand-off", low=0, open_low=True
+        ),
+        "points_per_line": Key("int", 200, "points measured along each laser line", low=2, high=100000),
+        "lines": Key("int", 2, "laser lines (the MetraSCAN-R projects crossing lines)", low=1, high=64),
+        "cross_angle_deg": Key("float", 60.0, "angle between the outermost lines", low=0, high=170),
+        "frame_rate_hz": Key("float", 30.0, "frames per second", low=0, high=10000, open_low=True),
+        "max_incidence_deg": Key(
+            "float", 60.0, "largest laser incidence angle measured", low=0, high=90, open_low=True
+        ),
+        "camera_baseline_mm": Key("float", 320.0, "distance between the two cameras", low=0, open_low=True),
+        "cameras": Key("str", "both", "cameras that must see a point", choices=("both", "one")),
+        "noise_mm": Key("float", 0.025, "range noise sigma at normal incidence (grows as 1/cos)", low=0),
+        "seed": Key("int", 1, "seed of the noise (and of mesh target cells)", low=0, high=2**63 - 1),
+    },
+    "target": {
+        "cell_mm": Key("float", 20.0, "size of the equal-area target cells", low=1, high=1000),
+        "min_points_per_cell": Key("int", 10, "points a cell needs to count as covered", low=1),
+        "beta_max_deg": Key(
+            "float", 45.0, "sphere: polar cap to cover", low=0, high=180, open_low=True, only="sphere"
+        ),
+        "beta_min_deg": Key("float", 0.0, "sphere: inner polar limit", low=0, high=180, only="sphere"),
+        "alpha_range_deg": Key(
+            "list2", [0.0, 360.0], "sphere: azimuth range", low=0, high=360, only="sphere"
+        ),
+        "box_mm": Key("box", [], "mesh: [[x, y, z] min, [x, y, z] max] in part coordinates", only="mesh"),
+        "facing": Key(
+            "vec3", [0.0, 0.0, 0.0], "mesh: keep faces whose normal is near this (part frame)", only="mesh"
+        ),
+        "facing_max_deg": Key(
+            "float", 90.0, "mesh: largest angle from `facing`", low=0, high=180, only="mesh"
+        ),
+    },
+    "checks": {
+        "min_coverage": Key("float", 0.95, "coverage at least", low=0, high=1),
+        "max_unreachable": Key("int", 0, "unreachable waypoints at most", low=0),
+        "max_collisions": Key("int", 0, "frames in collision at most", low=0),
+        "min_density_per_mm2": Key("float", 0.05, "5th-percentile density of covered cells at least", low=0),
+    },
+}
+
+
+def _suggest(name: str, valid) -> str:
+    close = difflib.get_close_matches(name, list(valid), n=1)
+    return f"did you mean {close[0]!r}? " if close else ""
+
+
+def _type_name(value: Any) -> str:
+    return {
+        bool: "boolean",
+        int: "integer",
+        float: "number",
+        str: "string",
+        list: "array",
+        dict: "table",
+    }.get(type(value), type(value).__name__)
+
+
+def _number(key: str, value: Any, spec: Key, integer: bool) -> float | int:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or (integer and not isinstance(value, int))
+    ):
+        want = "an integer" if integer else "a number"
+        raise ScenarioError(f"{key}: expected {want}, got {value!r} ({_type_name(value)})")
+    if not math.isfinite(value):
+        raise ScenarioError(f"{key}: must be a finite number, got {value}")
+    low_ok = spec.low is None or (value > spec.low if spec.open_low else value >= spec.low)
+    high_ok = spec.high is None or (value < spec.high if spec.open_high else value <= spec.high)
+    if not (low_ok and high_ok):
+        parts = []
+        if spec.low is not None:
+            parts.append(f"{'>' if spec.open_low else '>='} {spec.low:g}")
+        if spec.high is not None:
+            parts.append(f"{'<' if spec.open_high else '<='} {spec.high:g}")
+        raise ScenarioError(f"{key}: must be {' and '.join(parts)}, got {value!r}")
+    return float(value) if not integer else int(value)
+
+
+def _vector(key: str, value: Any, length: int, spec: Key) -> list[float]:
+    if not isinstance(value, list) or len(value) != length:
+        raise ScenarioError(f"{key}: expected an array of {length} numbers, got {value!r}")
+    return [_number(f"{key}[{i}]", v, spec, integer=False) for i, v in enumerate(value)]
+
+
+def _value(key: str, value: Any, spec: Key) -> Any:
+    """Validate one value against its key spec; returns it normalised (floats, lists)."""
+    if spec.kind == "float":
+        return _number(key, value, spec, integer=False)
+    if spec.kind == "int":
+        return _number(key, value, spec, integer=True)
+    if spec.kind == "str":
+        if not isinstance(value, str):
+            raise ScenarioError(f"{key}: expected a string, got {value!r} ({_type_name(value)})")
+        if spec.choices and value not in spec.choices:
+            raise ScenarioError(f"{key}: {value!r} is not one of {', '.join(spec.choices)}")
+        return value
+    unbounded = Key("float", None, "")
+    if spec.kind == "vec3":
+        return _vector(key, value, 3, unbounded)
+    if spec.kind == "list2":
+        pair = _vector(key, value, 2, spec)
+        if not pair[0] < pair[1]:
+            raise ScenarioError(f"{key}: expected [low, high] with low < high, got {value!r}")
+        return pair
+    if spec.kind == "pairs":
+        if not isinstance(value, list):
+            raise ScenarioError(f"{key}: expected an array of [alpha, beta] pairs, got {value!r}")
+        pairs = [_vector(f"{key}[{i}]", v, 2, unbounded) for i, v in enumerate(value)]
+        for i, (_, beta) in enumerate(pairs):
+            if not 0.0 <= beta <= 180.0:
+                raise ScenarioError(f"{key}[{i}]: beta must be within [0, 180] degrees, got {beta!r}")
+        return pairs
+    if spec.kind == "box":
+        if value == []:
+            return []
+        if not isinstance(value, list) or len(value) != 2:
+            raise ScenarioError(f"{key}: expected [[xmin, ymin, zmin], [xmax, ymax, zmax]], got {value!r}")
+        box = [_vector(f"{key}[{i}]", v, 3, unbounded) for i, v in enumerate(value)]
+        if not all(a < b for a, b in zip(*box, strict=True)):
+            raise ScenarioError(f"{key}: every min must be below its max, got {value!r}")
+        return box
+    raise AssertionError(spec.kind)
+
+
+def _table(name: str, given: Any, schema: dict, component_type: str) -> dict:
+    """Validate table ``name`` (dotted) against ``schema``; returns it with defaults filled."""
+    if not isinstance(given, dict):
+        raise ScenarioError(f"{name}: expected a table, got {given!r} ({_type_name(given)})")
+    applicable = {
+        k: s
+        for k, s in schema.items()
+        if not k.startswith("_")
+        and (s.get("_only") if isinstance(s, dict) else s.only) in (None, component_type)
+    }
+    for key in given:
+        if key not in applicable:
+            if key in schema and not key.startswith("_"):
+                raise ScenarioError(f"{name}.{key}: does not apply to component.type = {component_type!r}")
+            raise ScenarioError(
+                f"{name}.{key}: unknown key; {_suggest(key, applicable)}valid keys: {', '.join(applicable)}"
+            )
+    resolved = {}
+    for key, spec in applicable.items():
+        dotted = f"{name}.{key}"
+        if isinstance(spec, dict):
+            resolved[key] = _table(dotted, given.get(key, {}), spec, component_type)
+        else:
+            resolved[key] = _value(dotted, given[key], spec) if key in given else spec.default
+    return resolved
+
+
+def validate(document: dict) -> dict:
+    """Validate a parsed TOML document; returns the resolved scenario (defaults filled)."""
+    for table in document:
+        if table not in SCHEMA:
+            raise ScenarioError(
+                f"[{table}]: unknown table; {_suggest(table, SCHEMA)}valid tables: {', '.join(SCHEMA)}"
+            )
+    component = document.get("component", {})
+    ctype = component.get("type", "sphere") if isinstance(component, dict) else "sphere"
+    if isinstance(ctype, str) and ctype not in SCHEMA["component"]["type"].choices:
+        _value("component.type", ctype, SCHEMA["component"]["type"])
+    resolved = {name: _table(name, document.get(name, {}), schema, ctype) for name, schema in SCHEMA.items()}
+    _cross_checks(resolved)
+    return resolved
+
+
+def _cross_checks(s: dict) -> None:
+    ctype, strategy = s["component"]["type"], s["path"]["strategy"]
+    if ctype == "mesh" and strategy in SPHERE_STRATEGIES:
+        raise ScenarioError(f"path.strategy: {strategy!r} needs a sphere part; for a mesh use 'raster'")
+    if ctype == "mesh" and not s["component"]["path"]:
+        raise ScenarioError("component.path: required for component.type = 'mesh' (an STL, OBJ or PLY file)")
+    if strategy == "waypoints" and not s["path"]["waypoints_deg"]:
+        raise ScenarioError(
+            "path.waypoints_deg: strategy = 'waypoints' needs a non-empty list of [alpha, beta]"
+        )
+    near, far = s["scanner"]["depth_of_field_mm"]
+    if not near < s["scanner"]["standoff_mm"] < far:
+        raise ScenarioError(
+            f"scanner.standoff_mm: {s['scanner']['standoff_mm']:g} lies outside "
+            f"scanner.depth_of_field_mm [{near:g}, {far:g}]"
+        )
+    if ctype == "sphere" and s["target"]["beta_min_deg"] >= s["target"]["beta_max_deg"]:
+        raise ScenarioError("target.beta_min_deg: must be below target.beta_max_deg")
+    if (
+        ctype == "mesh"
+        and s["target"]["facing"] != [0.0, 0.0, 0.0]
+        and np.linalg.norm(s["target"]["facing"]) == 0
+    ):
+        raise ScenarioError("target.facing: must be a non-zero vector")
+    if strategy == "raster" and np.linalg.norm(s["path"]["direction"][:2]) < 1e-9:
+        raise ScenarioError("path.direction: must have a horizontal (x, y) component")
+
+
+def parse(text: str, *, source: str = "scenario") -> dict:
+    """Parse and validate TOML ``text``; ``source`` names it in error messages."""
+    try:
+        document = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: TOML syntax error: {exc}") from exc
+    return validate(document)
+
+
+def default_text() -> str:
+    """The embedded default scenario (``scenarios/default.toml``)."""
+    return importlib.resources.files("allscan_sim.scenarios").joinpath("default.toml").read_text()
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario: ``data`` holds the resolved values in file units."""
+
+    data: dict
+    base_dir: Path
+    name: str
+
+    @classmethod
+    def load(cls, path: str | Path | None = None, *, seed: int | None = None) -> Scenario:
+        """Load ``path`` (None: the embedded default). ``seed`` overrides scanner.seed."""
+        if path is None:
+            text, base, name = default_text(), Path.cwd(), "default"
+        else:
+            path = Path(path)
+            if not path.is_file():
+                raise ScenarioError(f"scenario file not found: {path}")
+            try:
+                text = path.read_text()
+            except (OSError, UnicodeDecodeError) as exc:
+                raise ScenarioError(f"{path}: cannot read the scenario file: {exc}") from exc
+            base, name = path.parent, path.stem
+        data = parse(text, source=str(path or "default scenario"))
+        if seed is not None:
+            data["scanner"]["seed"] = _value("--seed", seed, SCHEMA["scanner"]["seed"])
+        return cls(data, base, name)
+
+    # -- runtime objects, SI -------------------------------------------------------------
+    def world_from_part(self) -> np.ndarray:
+        pose = self.data["component"]["pose"]
+        w, p, r = np.radians(pose["wpr_deg"])
+        cx, sx, cy, sy, cz, sz = np.cos(w), np.sin(w), np.cos(p), np.sin(p), np.cos(r), np.sin(r)
+        rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+        ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+        rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+        transform = np.eye(4)
+        transform[:3, :3] = rz @ ry @ rx
+        transform[:3, 3] = np.array(pose["position_mm"]) * MM
+        return transform
+
+    def surface(self) -> Sphere | MeshSurface:
+        c = self.data["component"]
+        if c["type"] == "sphere":
+            return Sphere(np.array(c["center_mm"]) * MM, c["radius_mm"] * MM)
+        surface = MeshSurface.load(
+            self.base_dir / c["path"],
+            unit_scale=UNIT_SCALE[c["unit"]],
+            world_from_part=self.world_from_part(),
+        )
+        size = float(np.linalg.norm(surface.mesh.extents))
+        if not MIN_PART_SIZE <= size <= MAX_PART_SIZE:
+            raise ScenarioError(
+                f"component.unit: the mesh spans {size:.4g} m read as {c['unit']!r}; is the unit right? "
+                f"(choices: {', '.join(UNIT_SCALE)}; parts must span "
+                f"{MIN_PART_SIZE * 1e3:g} mm to {MAX_PART_SIZE:g} m)"
+            )
+        return surface
+
+    def scanner(self) -> LaserLineScanner:
+        s = self.data["scanner"]
+        return LaserLineScanner(
+            standoff=s["standoff_mm"] * MM,
+            depth_of_field=tuple(np.array(s["depth_of_field_mm"]) * MM),
+            stripe_length=s["stripe_length_mm"] * MM,
+            points_per_line=s["points_per_line"],
+            lines=s["lines"],
+            cross_angle=s["cross_angle_deg"] * DEG,
+            frame_rate=s["frame_rate_hz"],
+            max_incidence=s["max_incidence_deg"] * DEG,
+            camera_baseline=s["camera_baseline_mm"] * MM,
+            cameras_required=s["cameras"],
+            noise=s["noise_mm"] * MM,
+            seed=s["seed"],
+        )
+
+    def checks(self) -> Checks:
+        return Checks(**self.data["checks"])
+
+    @property
+    def speed(self) -> float:
+        return self.data["path"]["speed_mm_s"] * MM
+
+    @property
+    def max_tilt(self) -> float:
+        return self.data["path"]["max_tilt_deg"] * DEG
+
+    @property
+    def min_points_per_cell(self) -> int:
+        return self.data["target"]["min_points_per_cell"]
+
+    def target(self, surface: Sphere | MeshSurface) -> TargetCells:
+        t = self.data["target"]
+        if isinstance(surface, Sphere):
+            return surface.target_cells(
+                t["cell_mm"] * MM,
+                beta_max=t["beta_max_deg"] * DEG,
+                beta_min=t["beta_min_deg"] * DEG,
+                alpha_range=tuple(np.array(t["alpha_range_deg"]) * DEG),
+            )
+        world_from_part = self.world_from_part()
+        box = None
+        if t["box_mm"]:
+            box = np.array(t["box_mm"]) * MM
+        facing = None
+        if np.linalg.norm(t["facing"]) > 0:
+            facing = world_from_part[:3, :3] @ (np.array(t["facing"]) / np.linalg.norm(t["facing"]))
+        return surface.target_cells(
+            t["cell_mm"] * MM,
+            box=box,
+            part_from_world=np.linalg.inv(world_from_part),
+            facing=facing,
+            facing_max=t["facing_max_deg"] * DEG,
+            seed=self.data["scanner"]["seed"],
+        )
+
+    def waypoints(
+        self, surface: Sphere | MeshSurface, scanner: LaserLineScanner, target: TargetCells
+    ) -> Waypoints:
+        p = self.data["path"]
+        spacing = scanner.swath_width * (1.0 - p["overlap"])
+        step = p["waypoint_spacing_mm"] * MM
+        if p["strategy"] == "rings":
+            return rings(
+                surface,
+                beta_max=p["beta_max_deg"] * DEG,
+                spacing=spacing,
+                swath=scanner.swath_width,
+                waypoint_spacing=step,
+            )
+        if p["strategy"] == "meridians":
+            return meridians(
+                surface, beta_max=p["beta_max_deg"] * DEG, spacing=spacing, waypoint_spacing=step
+            )
+        if p["strategy"] == "waypoints":
+            return sphere_waypoints(surface, np.radians(np.array(p["waypoints_deg"])), waypoint_spacing=step)
+        margin = 0.5 * scanner.swath_width
+        lo = target.centers.min(axis=0) - margin
+        hi = target.centers.max(axis=0) + margin
+        return raster(
+            surface,
+            bounds=np.stack([lo, hi]),
+            direction=np.array(p["direction"]),
+            spacing=spacing,
+            waypoint_spacing=step,
+        )
+
+    def describe_points(self, surface: Sphere | MeshSurface):
+        """A function labelling points (K, 3) for reports: alpha/beta (sphere) or position."""
+
+        def label(points: np.ndarray) -> list[dict]:
+            out = [{"position_mm": [round(float(v) * 1e3, 1) for v in p]} for p in points]
+            if isinstance(surface, Sphere):
+                alpha, beta = surface.angles(points)
+                for entry, a, b in zip(out, np.degrees(alpha), np.degrees(beta), strict=True):
+                    entry.update(alpha_deg=round(float(a), 2), beta_deg=round(float(b), 2))
+            return out
+
+        return label
+
+
+def defaults_toml() -> str:
+    """Every key with its default and doc, as a commented TOML document."""
+    lines = ["# allscan scenario: every key, its default and meaning (mm, degrees, seconds).", ""]
+
+    def fmt(value: Any) -> str:
+        if isinstance(value, str):
+            return f'"{value}"'
+        if isinstance(value, list):
+            return "[" + ", ".join(fmt(v) for v in value) + "]"
+        return f"{value:g}" if isinstance(value, float) else str(value)
+
+    for table, schema in SCHEMA.items():
+        lines.append(f"[{table}]")
+        for key, spec in schema.items():
+            if isinstance(spec, dict):
+                inner = ", ".join(f"{k} = {fmt(v.default)}" for k, v in spec.items() if not k.startswith("_"))
+                lines.append(f"# part pose (type = 'mesh' only)\n# {key} = {{ {inner} }}")
+                continue
+            choices = f" [{' | '.join(spec.choices)}]" if spec.choices else ""
+            if spec.only and spec.only != SCHEMA["component"]["type"].default:  # other part types
+                lines.append(f"# {spec.doc}{choices} (type = '{spec.only}' only)")
+                lines.append(f"# {key} = {fmt(spec.default)}")
+            else:
+                only = f" (type = '{spec.only}' only)" if spec.only else ""
+                lines.append(f"# {spec.doc}{choices}{only}")
+                lines.append(f"{key} = {fmt(spec.default)}")
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,271 @@
+"""End to end: `allscan run` on the shipped scenarios, its outputs, metrics and exit codes."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from plyfile import PlyData
+
+from allscan_sim import coverage
+from allscan_sim.runner import run_scenario
+from allscan_sim.scenario import Scenario, parse
+from allscan_sim.surfaces import Sphere
+
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+VOLATILE = {"wall_time_s", "real_time_factor"}  # measured, not simulated
+
+
+def allscan(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "allscan_sim", *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=cwd,
+        check=False,
+    )
+
+
+def stable(metrics: dict) -> dict:
+    return {k: v for k, v in metrics.items() if k not in VOLATILE}
+
+
+@pytest.fixture(scope="session")
+def default_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("default")
+    result = allscan("run", "--out", str(out), "--no-rrd")
+    return result, out, json.loads((out / "metrics.json").read_text())
+
+
+def test_default_scenario_passes_its_checks(default_run):
+    result, out, doc = default_run
+    assert result.returncode == 0, result.stderr
+    m = doc["metrics"]
+    assert doc["passed"] is True
+    assert m["coverage"] >= 0.95
+    assert m["collisions"]["frames"] == 0
+    assert m["waypoints"]["unreachable"] == 0
+    assert doc["scenario"]["target"]["beta_max_deg"] >= 45.0
+    assert {c["name"] for c in doc["checks"]} == {
+        "min_coverage",
+        "max_unreachable",
+        "max_collisions",
+        "min_density_per_mm2",
+    }
+    assert "coverage 99." in result.stdout or "coverage 9" in result.stdout
+    assert sorted(p.name for p in out.iterdir()) == ["cloud.ply", "joints.csv", "metrics.json"]
+
+
+def read_cloud(path: Path) -> np.ndarray:
+    return PlyData.read(str(path))["vertex"].data
+
+
+def test_every_point_lies_on_the_sphere_within_the_noise_model(default_run):
+    _, out, doc = default_run
+    cloud = read_cloud(out / "cloud.ply")
+    sphere = Scenario.load().surface()
+    points = np.c_[cloud["x"], cloud["y"], cloud["z"]]
+    sigma = (
+        doc["scenario"]["scanner"]["noise_mm"]
+        * 1e-3
+        / np.cos(np.radians(cloud["incidence_deg"].astype(float)))
+    )
+    deviation = np.abs(np.linalg.norm(points - sphere.center, axis=1) - sphere.radius)
+    assert len(points) == doc["metrics"]["points"] > 100_000
+    assert np.all(deviation <= 5 * sigma + 1e-9)
+
+
+def test_sphere_fit_recovers_radius_and_centre(default_run):
+    _, out, doc = default_run
+    fit = doc["metrics"]["sphere_fit"]
+    noise = doc["scenario"]["scanner"]["noise_mm"]
+    # Tolerances: 0.005 mm on r and c (many points, zero-mean noise); form error (range of radial
+    # residuals) within the +-4 sigma truncation of the noise model; rms near sigma.
+    assert abs(fit["radius_error_mm"]) < 0.005
+    assert fit["center_error_mm"] < 0.005
+    assert fit["form_error_mm"] <= 8.0 * noise * 1.05
+    assert fit["residual_rms_mm"] == pytest.approx(noise, rel=0.1)
+    cloud = read_cloud(out / "cloud.ply")
+    center, radius = coverage.fit_sphere(np.c_[cloud["x"], cloud["y"], cloud["z"]])
+    assert radius * 1e3 == pytest.approx(fit["radius_mm"], abs=1e-6)
+    np.testing.assert_allclose(center, Scenario.load().surface().center, atol=5e-6)
+
+
+def test_outputs_open_in_other_readers(default_run):
+    _, out, doc = default_run
+    cloud = trimesh.load(out / "cloud.ply")  # a second PLY reader
+    assert len(cloud.vertices) == doc["metrics"]["points"]
+    names = read_cloud(out / "cloud.ply").dtype.names
+    assert names == ("x", "y", "z", "nx", "ny", "nz", "incidence_deg", "standoff_error_mm", "frame")
+    with open(out / "joints.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == doc["metrics"]["frames"]
+    assert list(rows[0])[:9] == [
+        "frame",
+        "time_s",
+        "scanning",
+        "q1_deg",
+        "q2_deg",
+        "q3_deg",
+        "q4_deg",
+        "q5_deg",
+        "q6_deg",
+    ]
+    times = np.array([float(r["time_s"]) for r in rows])
+    assert np.all(np.diff(times) > 0)
+    statuses = {r["waypoint_status"] for r in rows if r["scanning"] == "1"}
+    assert statuses <= {"reached", "tilted"}
+    scanned = [r for r in rows if r["scanning"] == "1"]
+    q = np.radians([[float(r[f"q{i}_deg"]) for i in range(1, 7)] for r in scanned])
+    fanuc = np.array([float(r["fanuc_j3_deg"]) for r in scanned])
+    np.testing.assert_allclose(fanuc, np.degrees(q[:, 2] - q[:, 1]), atol=1e-5)
+
+
+def test_same_seed_is_byte_identical_and_another_seed_differs(default_run, tmp_path):
+    _, out, doc = default_run
+    again = allscan("run", "--out", str(tmp_path / "again"), "--no-rrd")
+    assert again.returncode == 0
+    assert (tmp_path / "again" / "cloud.ply").read_bytes() == (out / "cloud.ply").read_bytes()
+    assert (tmp_path / "again" / "joints.csv").read_bytes() == (out / "joints.csv").read_bytes()
+    other = json.loads((tmp_path / "again" / "metrics.json").read_text())
+    assert stable(other["metrics"]) == stable(doc["metrics"])
+    seeded = allscan("run", "--out", str(tmp_path / "seed2"), "--no-rrd", "--seed", "2")
+    assert seeded.returncode == 0
+    assert (tmp_path / "seed2" / "cloud.ply").read_bytes() != (out / "cloud.ply").read_bytes()
+    assert json.loads((tmp_path / "seed2" / "metrics.json").read_text())["scenario"]["scanner"]["seed"] == 2
+
+
+def test_a_failing_check_exits_1_and_names_it(tmp_path):
+    scenario = tmp_path / "strict.toml"
+    scenario.write_text(
+        (SCENARIOS / "default.toml")
+        .read_text()
+        .replace("min_density_per_mm2 = 0.05", "min_density_per_mm2 = 50.0")
+    )
+    result = allscan("run", str(scenario), "--out", str(tmp_path / "out"), "--no-rrd")
+    assert result.returncode == 1
+    assert "FAIL min_density_per_mm2" in result.stdout
+    assert "allscan: checks failed: min_density_per_mm2" in result.stderr
+    doc = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    failed = [c for c in doc["checks"] if not c["passed"]]
+    assert [c["name"] for c in failed] == ["min_density_per_mm2"] and failed[0]["threshold"] == 50.0
+    assert not list((tmp_path / "out").glob(".allscan-*"))  # no staging left behind
+
+
+def test_malformed_scenario_exits_2_naming_the_key_and_writes_nothing(tmp_path):
+    scenario = tmp_path / "bad.toml"
+    scenario.write_text("[scanner]\npoints_per_line = 0\n")
+    out = tmp_path / "out"
+    result = allscan("run", str(scenario), "--out", str(out))
+    assert result.returncode == 2
+    assert (
+        result.stderr.strip() == "allscan: error: scanner.points_per_line: must be >= 2 and <= 100000, got 0"
+    )
+    assert "Traceback" not in result.stderr
+    assert not out.exists()
+
+
+def test_thesis_placement_reports_its_unreachable_waypoints(tmp_path):
+    result = allscan("run", str(SCENARIOS / "thesis_sphere.toml"), "--out", str(tmp_path), "--no-rrd")
+    assert result.returncode == 1  # max_unreachable fails; the run itself completes
+    doc = json.loads((tmp_path / "metrics.json").read_text())
+    unreachable = doc["metrics"]["waypoints"]["unreachable_list"]
+    assert len(unreachable) == doc["metrics"]["waypoints"]["unreachable"] > 0
+    for entry in unreachable:
+        assert entry["reason"] in {"workspace", "joint_limits"}
+        assert np.cos(np.radians(entry["alpha_deg"])) > 0.5  # the far side, away from the robot
+        assert 0 < entry["beta_deg"] <= 45.0 + 1e-9
+    assert "unreachable waypoint" in result.stdout and "alpha" in result.stdout
+    assert doc["metrics"]["coverage"] > 0.5
+
+
+def test_mesh_part_scenario(tmp_path):
+    result = allscan("run", str(SCENARIOS / "mesh_hub.toml"), "--out", str(tmp_path), "--no-rrd")
+    assert result.returncode == 0, result.stdout + result.stderr
+    doc = json.loads((tmp_path / "metrics.json").read_text())
+    m = doc["metrics"]
+    assert m["coverage"] >= 0.9
+    assert m["rejected"]["camera_occluded"] > 0 and m["rejected"]["incidence"] > 0
+    # Points lie on the mesh within the noise model.
+    scenario = Scenario.load(SCENARIOS / "mesh_hub.toml")
+    mesh = scenario.surface().mesh
+    cloud = read_cloud(tmp_path / "cloud.ply")
+    points = np.c_[cloud["x"], cloud["y"], cloud["z"]][::50]
+    _, distance, _ = trimesh.proximity.closest_point(mesh, points)
+    sigma = 0.025e-3 / np.cos(np.radians(cloud["incidence_deg"][::50].astype(float)))
+    assert np.all(distance <= 5 * sigma + 1e-9)
+
+
+def small_scenario(frame_rate: float) -> Scenario:
+    text = f"""
+[path]
+beta_max_deg = 20.0
+[scanner]
+points_per_line = 40
+frame_rate_hz = {frame_rate}
+[target]
+beta_max_deg = 20.0
+cell_mm = 25.0
+min_points_per_cell = 5
+"""
+    return Scenario(parse(text), SCENARIOS, "small")
+
+
+def test_doubling_the_frame_rate_never_lowers_coverage():
+    coverages = [run_scenario(small_scenario(rate)).metrics["coverage"] for rate in (4.0, 8.0, 16.0)]
+    assert coverages[0] <= coverages[1] <= coverages[2]
+    assert coverages[0] < coverages[2]  # the sparse scan really is sparser
+
+
+def test_coverage_counts_cells_by_area():
+    sphere = Sphere(np.array([0.0, 0.0, 0.0]), 1.0)
+    target = sphere.target_cells(0.2, beta_max=np.radians(90))
+    assert target.area == pytest.approx(2 * np.pi)
+    points = np.repeat(target.centers[:10], 3, axis=0)
+    counts = coverage.cell_counts(target, points)
+    assert coverage.coverage_fraction(target, counts, 3) == pytest.approx(10 / len(target))
+    assert coverage.coverage_fraction(target, counts, 4) == 0.0
+
+
+def test_checks_compare_with_their_thresholds():
+    metrics = {
+        "coverage": 0.9,
+        "waypoints": {"unreachable": 2},
+        "collisions": {"frames": 0},
+        "density_per_mm2": {"p5": 0.1},
+    }
+    results = {c["name"]: c["passed"] for c in coverage.Checks().evaluate(metrics)}
+    assert results == {
+        "min_coverage": False,
+        "max_unreachable": False,
+        "max_collisions": True,
+        "min_density_per_mm2": True,
+    }
+    relaxed = dataclasses.replace(coverage.Checks(), min_coverage=0.9, max_unreachable=2)
+    assert all(c["passed"] for c in relaxed.evaluate(metrics))
+
+
+def test_help_documents_outputs_and_exit_codes():
+    result = allscan("run", "--help")
+    assert result.returncode == 0
+    for word in ("metrics.json", "cloud.ply", "joints.csv", "scan.rrd", "--seed", "--no-rrd", "exit codes"):
+        assert word in result.stdout
+    assert allscan("defaults").stdout.startswith("# allscan scenario")
+    bad = allscan("run")
+    assert bad.returncode == 2 and "--out" in bad.stderr
+
+
+def test_out_that_is_a_file_is_rejected(tmp_path):
+    target = tmp_path / "file"
+    target.write_text("x")
+    result = allscan("run", "--out", str(target))
+    assert result.returncode == 2
+    assert "--out" in result.stderr and "not a directory" in result.stderr

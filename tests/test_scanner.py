@@ -1,0 +1,200 @@
+"""The laser line scanner: fan geometry, acceptance tests per reason, noise, and MuJoCo rays."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from allscan_sim import cell as cellmod
+from allscan_sim import kinematics
+from allscan_sim.cell import Cell
+from allscan_sim.paths import tool_poses
+from allscan_sim.scanner import REJECT_REASONS, LaserLineScanner, RayCaster, truncated_normal
+from allscan_sim.scenario import Scenario
+from allscan_sim.surfaces import Sphere
+
+SPHERE = Sphere(np.array([1.8, 0.0, 0.0]), 0.6358)
+SCENARIOS = sorted((Path(__file__).resolve().parent.parent / "scenarios").glob("*.toml"))
+
+
+def make_cell(spec: LaserLineScanner, obstacle: tuple | None = None) -> Cell:
+    model_spec = cellmod.load_scene_spec()
+    cellmod.set_part(model_spec, SPHERE)
+    cellmod.set_scanner_sites(model_spec, standoff=spec.standoff, camera_offsets=spec.camera_offsets())
+    if obstacle is not None:  # (pos, half sizes): a static box in the floor's group
+        model_spec.worldbody.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_BOX, pos=obstacle[0], size=obstacle[1], group=0
+        )
+    return Cell.from_spec(model_spec)
+
+
+def aim(cell: Cell, point, normal, travel=(0.0, 1.0, 0.0), *, tilt=0.0, lift=0.0, standoff=0.4) -> None:
+    """Put the beam point ``lift`` (m) above ``point`` along ``normal``, approach -normal, tilted."""
+    normal = np.asarray(normal, float)
+    pose = tool_poses(
+        (np.asarray(point) + lift * normal)[None],
+        normal[None],
+        np.asarray(travel, float)[None],
+        tilt,
+        0.0,
+        0.0,
+    )[0]
+    q = kinematics.ik_nearest(pose, np.array([0.0, 0.0, 0.0, 0.0, -np.pi / 2, 0.0]), standoff=standoff)
+    cell.set_joints(q)
+
+
+def top_of_sphere():
+    return SPHERE.center + [0.0, 0.0, SPHERE.radius], np.array([0.0, 0.0, 1.0])
+
+
+def test_fan_reaches_the_stripe_at_the_standoff():
+    spec = LaserLineScanner(points_per_line=11, lines=2, cross_angle=np.radians(60))
+    fan = spec.fan_in_scanner()
+    assert fan.shape == (22, 3)
+    np.testing.assert_allclose(np.linalg.norm(fan, axis=1), 1.0, atol=1e-15)
+    at_standoff = fan * (spec.standoff / fan[:, 2:3])
+    lines = at_standoff.reshape(2, 11, 3)
+    for line, angle in zip(lines, spec.line_angles, strict=True):
+        np.testing.assert_allclose(np.linalg.norm(line[-1] - line[0]), spec.stripe_length, atol=1e-12)
+        np.testing.assert_allclose(line[5, :2], 0.0, atol=1e-15)  # lines cross at the beam point
+        direction = (line[-1] - line[0]) / spec.stripe_length
+        np.testing.assert_allclose(direction, [np.cos(angle), np.sin(angle), 0.0], atol=1e-12)
+    np.testing.assert_allclose(spec.swath_width, spec.stripe_length * np.cos(np.radians(30)))
+
+
+def test_scan_of_the_sphere_top_accepts_every_ray_on_the_surface():
+    spec = LaserLineScanner(points_per_line=101)
+    cell = make_cell(spec)
+    aim(cell, *top_of_sphere())
+    frame = RayCaster(cell, spec).scan(0)
+    assert len(frame.points) == spec.rays_per_frame
+    assert sum(frame.rejected.values()) == 0
+    sigma = spec.noise / np.cos(frame.incidence)
+    deviation = np.abs(np.linalg.norm(frame.points - SPHERE.center, axis=1) - SPHERE.radius)
+    assert np.all(deviation <= 5 * sigma + 1e-9)
+    centre = np.argmin(frame.incidence)
+    assert frame.incidence[centre] < 1e-6
+    assert abs(frame.standoff_error[centre]) < 1e-9
+    np.testing.assert_allclose(np.linalg.norm(frame.normals, axis=1), 1.0, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("reason", "setup"),
+    [
+        ("depth_of_field", {"lift": 0.2}),
+        ("no_hit", {"point": (1.8, 0.0, 2.2), "normal": (0.0, 0.0, -1.0), "travel": (0.0, 1.0, 0.0)}),
+        ("not_part", {"point": (1.0, -1.0, 0.0), "normal": (0.0, 0.0, 1.0)}),
+        ("incidence", {"tilt": np.radians(75)}),
+    ],
+)
+def test_each_rejection_reason(reason, setup):
+    spec = LaserLineScanner(points_per_line=51, max_incidence=np.radians(60))
+    cell = make_cell(spec)
+    point, normal = top_of_sphere()
+    point = setup.get("point", point)
+    normal = setup.get("normal", normal)
+    aim(
+        cell,
+        point,
+        normal,
+        setup.get("travel", (0.0, 1.0, 0.0)),
+        tilt=setup.get("tilt", 0.0),
+        lift=setup.get("lift", 0.0),
+    )
+    frame = RayCaster(cell, spec).scan(0)
+    assert frame.rejected[reason] > 0.3 * spec.rays_per_frame, frame.rejected
+    assert set(frame.rejected) == set(REJECT_REASONS)
+    assert sum(frame.rejected.values()) + len(frame.points) == spec.rays_per_frame
+
+
+def test_camera_occlusion_and_the_one_camera_mode():
+    both = LaserLineScanner(points_per_line=51, cameras_required="both")
+    point, normal = top_of_sphere()
+    # A slab between camera_left and the surface, clear of the laser fan (camera baseline along
+    # the travel direction y, laser fan in the x-z plane).
+    probe = make_cell(both)
+    aim(probe, point, normal)
+    camera = probe.site_pose("camera_left")[:3, 3]
+    slab_at = camera + 0.25 * (point - camera)  # a quarter of the way: clear of the laser fan
+    cell = make_cell(both, obstacle=(slab_at, [0.2, 0.03, 0.01]))
+    aim(cell, point, normal)
+    occluded = RayCaster(cell, both).scan(0)
+    assert occluded.rejected["camera_occluded"] > 0.5 * both.rays_per_frame
+    one = dataclasses.replace(both, cameras_required="one")
+    cell_one = make_cell(one, obstacle=(slab_at, [0.2, 0.03, 0.01]))
+    aim(cell_one, point, normal)
+    seen_by_one = RayCaster(cell_one, one).scan(0)
+    assert seen_by_one.rejected["camera_occluded"] == 0
+    assert len(seen_by_one.points) == one.rays_per_frame
+
+
+def test_the_robot_occludes_the_laser():
+    """A scanner looking back at its own robot measures no part points through the arm."""
+    spec = LaserLineScanner(points_per_line=51)
+    cell = make_cell(spec)
+    cell.set_joints(np.array([0.0, 0.0, 0.0, 0.0, -np.pi / 2, 0.0]))
+    caster = RayCaster(cell, spec)
+    scanner = cell.site_pose("scanner")
+    link4 = cell.data.body("link4").xpos
+    _, geomid, _ = caster.cast(
+        scanner[:3, 3], ((link4 - scanner[:3, 3]) / np.linalg.norm(link4 - scanner[:3, 3]))[None]
+    )
+    assert geomid[0] >= 0 and cell.model.geom_bodyid[geomid[0]] in {
+        cell.model.body(f"link{i}").id for i in (3, 4, 5)
+    }
+    # The scanner's own body is never hit: a ray from the emitter backwards through it.
+    back = -scanner[:3, 2]
+    _, geomid, _ = caster.cast(scanner[:3, 3], back[None])
+    assert cell.model.geom_bodyid[geomid[0]] != cell.scanner_body
+
+
+def test_noise_is_seeded_per_frame():
+    spec = LaserLineScanner(points_per_line=51)
+    cell = make_cell(spec)
+    aim(cell, *top_of_sphere())
+    caster = RayCaster(cell, spec)
+    a, b, c = caster.scan(3), caster.scan(3), caster.scan(4)
+    np.testing.assert_array_equal(a.points, b.points)
+    assert not np.array_equal(a.points, c.points)
+    exact = RayCaster(cell, dataclasses.replace(spec, noise=0.0)).scan(3)
+    np.testing.assert_allclose(np.linalg.norm(exact.points - SPHERE.center, axis=1), SPHERE.radius, atol=1e-9)
+    z = truncated_normal(np.random.default_rng(0), 200_000)
+    assert np.abs(z).max() <= 4.0 and abs(z.std() - 0.9993) < 0.01  # sd of N(0,1) cut at 4
+
+
+def scene_cells():
+    yield "scene.xml", Cell.default()
+    for path in SCENARIOS:
+        scenario = Scenario.load(path)
+        spec = scenario.scanner()
+        yield (
+            path.name,
+            Cell.with_part(scenario.surface(), standoff=spec.standoff, camera_offsets=spec.camera_offsets()),
+        )
+
+
+@pytest.mark.parametrize(("name", "cell"), list(scene_cells()), ids=lambda x: x if isinstance(x, str) else "")
+def test_multiray_equals_ray_on_every_shipped_scene(name, cell, rng):
+    """Guard against mj_multiRay culling bugs (MuJoCo <= 3.4): compare it ray by ray with mj_ray."""
+    caster = RayCaster(cell, LaserLineScanner())
+    cell.set_joints(np.array([0.2, 0.3, 0.4, 0.5, -1.2, 0.3]))
+    m, d = cell.model, cell.data
+    geomid = np.zeros(1, dtype=np.int32)
+    compared = 0
+    for _ in range(40):
+        origin = rng.uniform([-1.0, -2.0, 0.05], [3.5, 2.0, 3.0])
+        directions = rng.normal(size=(250, 3))
+        directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+        dist, ids, _ = (a.copy() for a in caster.cast(origin, directions))
+        for k in range(len(directions)):
+            single = mujoco.mj_ray(
+                m, d, origin, directions[k], caster.geomgroup, 1, cell.scanner_body, geomid
+            )
+            assert ids[k] == geomid[0], (name, k)
+            assert dist[k] == pytest.approx(single, abs=1e-12)
+        compared += len(directions)
+    assert compared == 10_000
