@@ -22,6 +22,7 @@ outputs (in --out DIR, written atomically):
   metrics.json  metrics, the resolved scenario, each check with value, threshold, pass/fail
   cloud.ply     accepted points (m, world frame) with normal, incidence, stand-off error, frame
   joints.csv    per frame: time, q1..q6 (deg, DH), FANUC J3, waypoint and its status
+  waypoints.csv per waypoint: position, normal, status, tilt and roll used, why unreachable
   scan.rrd      Rerun recording (skip with --no-rrd)
 
 exit codes: 0 all checks passed, 1 a check failed, 2 invalid input, 130 interrupted

@@ -22,7 +22,13 @@ from . import kinematics
 from .errors import AllscanError
 from .simulate import WAYPOINT_STATUSES, ScanResult
 
-CLOUD, JOINTS, METRICS, RECORDING = "cloud.ply", "joints.csv", "metrics.json", "scan.rrd"
+CLOUD, JOINTS, WAYPOINTS, METRICS, RECORDING = (
+    "cloud.ply",
+    "joints.csv",
+    "waypoints.csv",
+    "metrics.json",
+    "scan.rrd",
+)
 
 
 def prepare_output_dir(path: Path) -> Path:
@@ -100,6 +106,49 @@ def write_joints_csv(path: Path, result: ScanResult) -> None:
                     status[tr.waypoint[f]],
                     int(tr.reachable[f]),
                     int(result.collision_frames[f]),
+                ]
+            )
+
+
+def write_waypoints_csv(path: Path, result: ScanResult) -> None:
+    """One row per waypoint: pass, position and normal, status and the tilt/roll that reached it."""
+    wp, plan = result.waypoints, result.plan
+    chosen = plan.choice >= 0
+    tilt = np.degrees(plan.tilt)
+    direction = np.degrees(np.where(chosen, plan.orientations.tilt_direction[plan.choice], np.nan))
+    roll = np.degrees(plan.roll)
+    with open(path, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(
+            [
+                "waypoint",
+                "pass",
+                "x_mm",
+                "y_mm",
+                "z_mm",
+                "nx",
+                "ny",
+                "nz",
+                "status",
+                "tilt_deg",
+                "tilt_direction_deg",
+                "roll_deg",
+                "unreachable_reason",
+            ]
+        )
+        for i in range(len(wp)):
+            angles = (
+                [f"{tilt[i]:.3f}", f"{direction[i]:.3f}", f"{roll[i]:.3f}"] if chosen[i] else ["", "", ""]
+            )
+            writer.writerow(
+                [
+                    i,
+                    wp.pass_index[i],
+                    *(f"{v * 1e3:.4f}" for v in wp.points[i]),
+                    *(f"{v:.6f}" for v in wp.normals[i]),
+                    WAYPOINT_STATUSES[result.waypoint_status[i]],
+                    *angles,
+                    plan.unreachable_reason[i],
                 ]
             )
 

@@ -71,11 +71,12 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
 
 
 def write_run(run: Run, out_dir: Path, *, recording: bool = True) -> list[Path]:
-    """Write cloud.ply, joints.csv, metrics.json (and scan.rrd) atomically into ``out_dir``."""
+    """Write cloud.ply, joints.csv, waypoints.csv, metrics.json (and scan.rrd) into ``out_dir``."""
     t0 = time.perf_counter()
     writers = {
         outputs.CLOUD: lambda p: outputs.write_cloud_ply(p, run.result),
         outputs.JOINTS: lambda p: outputs.write_joints_csv(p, run.result),
+        outputs.WAYPOINTS: lambda p: outputs.write_waypoints_csv(p, run.result),
     }
     if recording:
         from .record import write_recording  # rerun is imported only when a recording is made

@@ -34,8 +34,9 @@ class LaserLineScanner:
 
     The laser lines lie in planes through the scanner's approach axis z and cross at the beam
     point (the stand-off); with ``lines`` > 1 they are spread evenly over ``cross_angle`` about
-    the scanner's x axis (two lines: an X of +-cross_angle/2). Cameras sit on the scanner's y
-    axis, +-baseline/2 from the emitter, in the scanner reference plane.
+    the scanner's x axis (two lines: an X of +-cross_angle/2). The two camera centres are given
+    in the scanner frame relative to the scanner reference (default: on the y axis, 320 mm
+    apart, either side of the emitter).
     """
 
     standoff: float = 0.400  # m, scanner reference to the laser-line crossing (thesis, Table 2)
@@ -46,7 +47,7 @@ class LaserLineScanner:
     cross_angle: float = np.radians(60.0)  # rad, angle between the outermost lines
     frame_rate: float = 30.0  # Hz
     max_incidence: float = np.radians(60.0)  # rad, laser ray vs surface normal
-    camera_baseline: float = 0.320  # m, distance between the two cameras
+    camera_positions: tuple[tuple[float, float, float], ...] = ((0.0, 0.16, 0.0), (0.0, -0.16, 0.0))  # m
     cameras_required: Literal["one", "both"] = "both"
     noise: float = 25e-6  # m, range noise sigma at normal incidence
     seed: int = 1
@@ -87,8 +88,7 @@ class LaserLineScanner:
 
     def camera_offsets(self) -> np.ndarray:
         """Camera centres (2, 3) in the scanner frame, relative to the scanner reference."""
-        half = 0.5 * self.camera_baseline
-        return np.array([[0.0, half, 0.0], [0.0, -half, 0.0]])
+        return np.array(self.camera_positions, dtype=float)
 
 
 NOISE_TRUNCATION = 4.0  # range noise beyond 4 sigma counts as an outlier the scanner rejects

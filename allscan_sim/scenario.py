@@ -88,7 +88,9 @@ SCHEMA: dict[str, dict[str, Key | dict]] = {
             "float", 400.0, "scanner reference to the laser-line crossing (thesis)", low=0, open_low=True
         ),
         "depth_of_field_mm": Key(
-            "list2", [275.0, 525.0], "[near, far] depth from the scanner reference", low=0
+            "band",
+            [275.0, 525.0],
+            "[near, far] depth from the scanner reference, or a width around the stand-off",
         ),
         "stripe_length_mm": Key(
             "float", 250.0, "length of a laser line at the stand-off", low=0, open_low=True
@@ -100,7 +102,11 @@ SCHEMA: dict[str, dict[str, Key | dict]] = {
         "max_incidence_deg": Key(
             "float", 60.0, "largest laser incidence angle measured", low=0, high=90, open_low=True
         ),
-        "camera_baseline_mm": Key("float", 320.0, "distance between the two cameras", low=0, open_low=True),
+        "camera_positions_mm": Key(
+            "cameras",
+            [[0.0, 160.0, 0.0], [0.0, -160.0, 0.0]],
+            "the two camera centres (scanner frame, from the reference)",
+        ),
         "cameras": Key("str", "both", "cameras that must see a point", choices=("both", "one")),
         "noise_mm": Key("float", 0.025, "range noise sigma at normal incidence (grows as 1/cos)", low=0),
         "seed": Key("int", 1, "seed of the noise (and of mesh target cells)", low=0, high=2**63 - 1),
@@ -196,6 +202,14 @@ def _value(key: str, value: Any, spec: Key) -> Any:
         if not pair[0] < pair[1]:
             raise ScenarioError(f"{key}: expected [low, high] with low < high, got {value!r}")
         return pair
+    if spec.kind == "band":  # a width centred on the stand-off (resolved in _cross_checks) or [near, far]
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            return _number(key, value, Key("float", None, "", low=0, open_low=True), integer=False)
+        return _value(key, value, Key("list2", None, ""))
+    if spec.kind == "cameras":
+        if not isinstance(value, list) or len(value) != 2:
+            raise ScenarioError(f"{key}: expected two [x, y, z] camera positions, got {value!r}")
+        return [_vector(f"{key}[{i}]", v, 3, unbounded) for i, v in enumerate(value)]
     if spec.kind == "pairs":
         if not isinstance(value, list):
             raise ScenarioError(f"{key}: expected an array of [alpha, beta] pairs, got {value!r}")
@@ -269,8 +283,14 @@ def _cross_checks(s: dict) -> None:
         raise ScenarioError(
             "path.waypoints_deg: strategy = 'waypoints' needs a non-empty list of [alpha, beta]"
         )
-    near, far = s["scanner"]["depth_of_field_mm"]
-    if not near < s["scanner"]["standoff_mm"] < far:
+    scanner, standoff = s["scanner"], s["scanner"]["standoff_mm"]
+    if not isinstance(scanner["depth_of_field_mm"], list):
+        width = scanner["depth_of_field_mm"]
+        scanner["depth_of_field_mm"] = [standoff - width / 2, standoff + width / 2]
+    near, far = scanner["depth_of_field_mm"]
+    if near < 0:
+        raise ScenarioError(f"scanner.depth_of_field_mm: the band starts behind the scanner, at {near:g} mm")
+    if not near < standoff < far:
         raise ScenarioError(
             f"scanner.standoff_mm: {s['scanner']['standoff_mm']:g} lies outside "
             f"scanner.depth_of_field_mm [{near:g}, {far:g}]"
@@ -370,7 +390,7 @@ class Scenario:
             cross_angle=s["cross_angle_deg"] * DEG,
             frame_rate=s["frame_rate_hz"],
             max_incidence=s["max_incidence_deg"] * DEG,
-            camera_baseline=s["camera_baseline_mm"] * MM,
+            camera_positions=tuple(tuple(float(v) * MM for v in p) for p in s["camera_positions_mm"]),
             cameras_required=s["cameras"],
             noise=s["noise_mm"] * MM,
             seed=s["seed"],

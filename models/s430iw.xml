@@ -101,6 +101,12 @@
     </body>
   </worldbody>
 
+  <keyframe>
+    <!-- the thesis's validation (home) pose and its Figure 21 pose (q5 = -90 deg, beam down) -->
+    <key name="home" qpos="0 0 0 0 0 0" ctrl="0 0 0 0 0 0"/>
+    <key name="beam_down" qpos="0 0 0 0 -1.5707963267948966 0" ctrl="0 0 0 0 -1.5707963267948966 0"/>
+  </keyframe>
+
   <actuator>
     <position class="s430iw" name="joint1" joint="joint1"/>
     <position class="s430iw" name="joint2" joint="joint2"/>

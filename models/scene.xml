@@ -35,9 +35,4 @@
     </body>
   </worldbody>
 
-  <keyframe>
-    <!-- the thesis's validation (home) pose and its Figure 21 pose (q5 = -90 deg, beam down) -->
-    <key name="home" qpos="0 0 0 0 0 0" ctrl="0 0 0 0 0 0"/>
-    <key name="beam_down" qpos="0 0 0 0 -1.5707963267948966 0" ctrl="0 0 0 0 -1.5707963267948966 0"/>
-  </keyframe>
 </mujoco>

@@ -61,7 +61,12 @@ def test_default_scenario_passes_its_checks(default_run):
         "min_density_per_mm2",
     }
     assert "coverage 99." in result.stdout or "coverage 9" in result.stdout
-    assert sorted(p.name for p in out.iterdir()) == ["cloud.ply", "joints.csv", "metrics.json"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "cloud.ply",
+        "joints.csv",
+        "metrics.json",
+        "waypoints.csv",
+    ]
 
 
 def read_cloud(path: Path) -> np.ndarray:
@@ -127,6 +132,23 @@ def test_outputs_open_in_other_readers(default_run):
     q = np.radians([[float(r[f"q{i}_deg"]) for i in range(1, 7)] for r in scanned])
     fanuc = np.array([float(r["fanuc_j3_deg"]) for r in scanned])
     np.testing.assert_allclose(fanuc, np.degrees(q[:, 2] - q[:, 1]), atol=1e-5)
+
+
+def test_waypoints_csv_records_status_and_tilt(default_run):
+    _, out, doc = default_run
+    with open(out / "waypoints.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == doc["metrics"]["waypoints"]["total"]
+    tilted = [r for r in rows if r["status"] == "tilted"]
+    assert len(tilted) == doc["metrics"]["waypoints"]["tilted"] > 0
+    assert all(0 < float(r["tilt_deg"]) <= 30.0 for r in tilted)
+    assert max(float(r["tilt_deg"]) for r in rows) == pytest.approx(
+        doc["metrics"]["waypoints"]["max_tilt_deg"]
+    )
+    assert all(float(r["tilt_deg"]) == 0.0 for r in rows if r["status"] == "reached")
+    sphere = Scenario.load().surface()
+    xyz = np.array([[float(r[k]) for k in ("x_mm", "y_mm", "z_mm")] for r in rows]) * 1e-3
+    np.testing.assert_allclose(np.linalg.norm(xyz - sphere.center, axis=1), sphere.radius, atol=1e-6)
 
 
 def test_same_seed_is_byte_identical_and_another_seed_differs(default_run, tmp_path):

@@ -54,6 +54,15 @@ def test_conversion_to_si():
     assert sphere.radius == pytest.approx(0.6358)
 
 
+def test_depth_of_field_as_a_width_and_camera_positions():
+    data = scenario.parse(
+        "[scanner]\ndepth_of_field_mm = 200\ncamera_positions_mm = [[0, 100, 10], [0, -120, 0]]\n"
+    )
+    assert data["scanner"]["depth_of_field_mm"] == [300.0, 500.0]
+    spec = Scenario(data, SCENARIOS, "t").scanner()
+    np.testing.assert_allclose(spec.camera_offsets(), [[0, 0.1, 0.01], [0, -0.12, 0]])
+
+
 def test_seed_override():
     assert Scenario.load(seed=7).data["scanner"]["seed"] == 7
     with pytest.raises(ScenarioError, match="--seed: must be >= 0"):
@@ -107,6 +116,15 @@ BAD = [
     (
         "[scanner]\ndepth_of_field_mm = [500, 300]\n",
         r"scanner.depth_of_field_mm: expected \[low, high\] with low < high",
+    ),
+    (
+        "[scanner]\ndepth_of_field_mm = 1000\n",
+        r"scanner.depth_of_field_mm: the band starts behind the scanner",
+    ),
+    ("[scanner]\ndepth_of_field_mm = -5\n", r"scanner.depth_of_field_mm: must be > 0, got -5"),
+    (
+        "[scanner]\ncamera_positions_mm = [[0, 1, 2]]\n",
+        r"scanner.camera_positions_mm: expected two \[x, y, z\] camera",
     ),
     ("[scanner]\npoints_per_line = 0\n", r"scanner.points_per_line: must be >= 2 and <= 100000, got 0"),
     ("[scanner]\nlines = 0\n", r"scanner.lines: must be >= 1 and <= 64, got 0"),
