@@ -1,21 +1,37 @@
 """The ``allscan`` command.
 
     allscan run [SCENARIO] --out DIR [--seed N] [--no-rrd]   simulate a scan, write outputs
+    allscan view DIR|FILE.rrd [--web]                         open the recording in Rerun
     allscan defaults                                          print every scenario key and default
 
 Exit codes: 0 all checks passed, 1 a check failed, 2 invalid input (one-line message),
-130 interrupted.
+130 interrupted (SIGINT), 143 terminated (SIGTERM).
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import time
 from pathlib import Path
 
 from .errors import AllscanError
 
-EXIT_OK, EXIT_CHECK_FAILED, EXIT_INVALID, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_CHECK_FAILED, EXIT_INVALID = 0, 1, 2
+
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM arrived; unwinds like KeyboardInterrupt so cleanups run."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_interrupted(signum, frame):
+    raise Interrupted(signum)
+
 
 EPILOG = """\
 outputs (in --out DIR, written atomically):
@@ -25,7 +41,8 @@ outputs (in --out DIR, written atomically):
   waypoints.csv per waypoint: position, normal, status, tilt and roll used, why unreachable
   scan.rrd      Rerun recording (skip with --no-rrd)
 
-exit codes: 0 all checks passed, 1 a check failed, 2 invalid input, 130 interrupted
+exit codes: 0 all checks passed, 1 a check failed, 2 invalid input,
+            130 interrupted (SIGINT), 143 terminated (SIGTERM); outputs stay as they were
 """
 
 
@@ -59,6 +76,19 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, help="override scanner.seed (the noise seed)")
     run.add_argument("--no-rrd", action="store_true", help="do not write the Rerun recording scan.rrd")
     run.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    view = sub.add_parser(
+        "view",
+        help="open a recording in the Rerun viewer",
+        description="Open a run's recording (DIR/scan.rrd, or an .rrd file) in Rerun's native viewer, "
+        "or with --web serve the web viewer on localhost and print its URL (Ctrl-C stops it).",
+    )
+    view.add_argument("path", type=Path, metavar="DIR|FILE.rrd", help="a run's --out folder or a recording")
+    view.add_argument(
+        "--web", action="store_true", help="serve the web viewer on 127.0.0.1 and print its URL"
+    )
+    view.add_argument(
+        "--port", type=int, default=9090, help="port of the web viewer (default 9090; 0: any free port)"
+    )
     sub.add_parser("defaults", help="print every scenario key with its default, as TOML")
     return parser
 
@@ -115,7 +145,7 @@ def _run(args) -> int:
     out_dir = prepare_output_dir(args.out)
     progress, close = _progress(not args.quiet and sys.stderr.isatty())
     try:
-        run = run_scenario(scenario, progress=progress)
+        run = run_scenario(scenario, progress=progress, keep_hits=not args.no_rrd)
     finally:
         close()
     files = write_run(run, out_dir, recording=not args.no_rrd)
@@ -128,9 +158,28 @@ def _run(args) -> int:
     return EXIT_OK
 
 
+def _view(args) -> int:
+    from .viewer import open_native, recording_path, serve_web
+
+    rrd = recording_path(args.path)
+    if not args.web:
+        return open_native(rrd)
+    with serve_web(rrd, port=args.port) as url:
+        print(f"serving {rrd} in the Rerun web viewer (Ctrl-C to stop):\n{url}", flush=True)
+        try:
+            while True:
+                time.sleep(3600)
+        except Interrupted:
+            return EXIT_OK
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _raise_interrupted)
     try:
+        if args.command == "view":
+            return _view(args)
         if args.command == "defaults":
             from .scenario import defaults_toml
 
@@ -140,6 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     except AllscanError as exc:
         print(f"allscan: error: {exc}", file=sys.stderr)
         return EXIT_INVALID
-    except KeyboardInterrupt:
-        print("allscan: interrupted; no outputs were changed", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    except Interrupted as stop:
+        name = signal.Signals(stop.signum).name
+        print(f"allscan: interrupted by {name}; outputs not written or changed", file=sys.stderr)
+        return 128 + stop.signum

@@ -1,9 +1,26 @@
 """Rerun recording of a run (``scan.rrd``). Every Rerun call of the package lives here.
 
-The cell's geometry and per-frame body transforms are logged with ``rerun-loader-mjcf``
-(PyPI): it reads the compiled MjModel, logs each visual geom once and sends all frames' body
-poses columnar; it worked here with rerun-sdk 0.41 and mujoco 4.0 and saves writing the same
-geom-to-mesh conversion by hand.
+Entities (frames as in DESIGN.md; world = robot base, RIGHT_HAND_Z_UP):
+
+    world/cell/...              the MuJoCo cell: robot, scanner, floor; body poses per frame
+    world/part                  the part, coloured by coverage as the scan proceeds
+    world/path                  the planned passes (line strips, static)
+    world/waypoints             waypoints coloured by status (reached, tilted, unreachable, collision)
+    world/scanner/laser         per frame: each laser line, emitter -> hits -> emitter
+    world/scanner/beam          per frame: the beam point (laser-line crossing)
+    world/scanner/depth_of_field per frame: the depth-of-field band as a box
+    world/cloud                 per frame: that frame's accepted points, coloured by incidence
+    plots/joints/q1..q6         joint angles (deg); plots/joint_range/... as % of the limits
+    plots/coverage/coverage     coverage so far; plots/coverage/target the check threshold
+    plots/rejections/<reason>   rejected rays so far, by reason
+    metrics                     the metrics and checks (markdown)
+
+Timelines: ``frame`` (sequence) and ``scan_time`` (seconds). Per-frame data goes in columnar
+``send_columns`` calls. The cell's geometry and body poses are logged with
+``rerun-loader-mjcf`` (PyPI; works with rerun-sdk 0.41 and mujoco 4.0): it converts each
+visual geom of the compiled MjModel once, which is what a hand-written version would do; the
+body poses of all frames are sent here, columnar, on both timelines. Its own copy of the part is hidden in the
+blueprint because ``world/part`` shows the part with its coverage colours.
 """
 
 from __future__ import annotations
@@ -13,42 +30,401 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import rerun as rr
-from rerun_loader_mjcf import MJCFLogger, MJCFRecorder
+import rerun.blueprint as rrb
+import trimesh
+from rerun_loader_mjcf import MJCFLogger
 
+from . import coverage, kinematics
 from .runner import Run
+from .scanner import REJECT_REASONS
+from .simulate import WAYPOINT_STATUSES
+from .surfaces import Sphere
 
 WORLD = "world"
 CELL = f"{WORLD}/cell"
+# Covered part cells: pale to dark green by density (a hue family apart from the cloud's viridis).
+GREENS = np.array([[199, 233, 192], [116, 196, 118], [35, 139, 69], [0, 68, 27]], dtype=float)
+STATUS_COLORS = {
+    "reached": (40, 180, 70),
+    "tilted": (240, 190, 30),
+    "unreachable": (220, 40, 40),
+    "collision": (200, 40, 200),
+}
+MISSED, OUTSIDE = (225, 60, 60), (150, 150, 155)
+PART_KEYFRAME_S = 1.0  # the part's coverage colours are updated every second of scan time
+# Anchors of the viridis colour map, for values in [0, 1].
+VIRIDIS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=float)
+
+
+def colormap(values: np.ndarray, low: float, high: float, anchors: np.ndarray = VIRIDIS) -> np.ndarray:
+    """uint8 RGB (N, 3) of ``values`` mapped linearly from [low, high] onto the colour ``anchors``."""
+    span = max(high - low, 1e-12)
+    t = np.clip((np.asarray(values, dtype=float) - low) / span, 0.0, 1.0) * (len(anchors) - 1)
+    i = np.minimum(t.astype(int), len(anchors) - 2)
+    f = (t - i)[..., None]
+    return ((1 - f) * anchors[i] + f * anchors[i + 1]).astype(np.uint8)
+
+
+def coverage_history(run: Run) -> tuple[np.ndarray, np.ndarray]:
+    """Per target cell the frame at which it became covered (-1: never), and the coverage so
+    far after each frame (F,)."""
+    result, target = run.result, run.target
+    need = run.scenario.min_points_per_cell
+    cells = target.locate(result.points)
+    inside = cells >= 0
+    cells, frames = cells[inside], result.point_frame[inside]
+    order = np.lexsort((frames, cells))
+    cells, frames = cells[order], frames[order]
+    first = np.searchsorted(cells, np.arange(len(target)))
+    count = np.bincount(cells, minlength=len(target))
+    covered_at = np.full(len(target), -1)
+    enough = count >= need
+    covered_at[enough] = frames[first[enough] + need - 1]
+    per_frame = np.bincount(
+        covered_at[enough], weights=target.areas[enough], minlength=len(result.trajectory.q)
+    )
+    return covered_at, np.cumsum(per_frame) / target.area
+
+
+def part_mesh(run: Run) -> trimesh.Trimesh:
+    """A display mesh of the part fine enough to show its target cells, without what lies
+    below the floor (the thesis sphere is centred on it)."""
+    surface = run.surface
+    if isinstance(surface, Sphere):
+        mesh = trimesh.creation.icosphere(subdivisions=6, radius=surface.radius)
+        mesh.apply_translation(surface.center)
+    else:
+        edge = run.scenario.data["target"]["cell_mm"] * 1e-3 / 3
+        vertices, faces = trimesh.remesh.subdivide_to_size(
+            surface.mesh.vertices, surface.mesh.faces, max_edge=edge
+        )
+        mesh = trimesh.Trimesh(vertices, faces, process=False)
+    mesh.update_faces(np.any(mesh.vertices[mesh.faces][..., 2] > -1e-3, axis=1))
+    mesh.remove_unreferenced_vertices()
+    return mesh
+
+
+def metrics_markdown(run: Run) -> str:
+    """The metrics and checks as a markdown document."""
+    m = run.metrics
+    wp = m["waypoints"]
+    lines = [
+        f"# Scan of `{run.scenario.name}`",
+        "",
+        "| check | value | threshold | result |",
+        "|---|---|---|---|",
+        *(
+            f"| {c['name']} | {c['value']:.4g} | {c['op']} {c['threshold']:g} | "
+            + ("PASS" if c["passed"] else "**FAIL**")
+            + " |"
+            for c in run.checks
+        ),
+        "",
+        "| metric | value |",
+        "|---|---|",
+        f"| coverage | {m['coverage']:.2%} of {m['target_area_mm2'] / 1e6:.4f} m² "
+        f"({m['cells_covered']}/{m['cells']} cells) |",
+        f"| density (points/mm²) | median {m['density_per_mm2']['median']:.3f}, "
+        f"5th percentile {m['density_per_mm2']['p5']:.3f} |",
+        f"| points / frames / rays | {m['points']:,} / {m['frames']:,} / {m['rays_cast']:,} |",
+        f"| rejected rays | {', '.join(f'{k} {v:,}' for k, v in m['rejected'].items())} |",
+        f"| waypoints | {wp['reached']} reached, {wp['tilted']} tilted, {wp['unreachable']} unreachable, "
+        f"{wp['collision']} in collision (of {wp['total']}) |",
+        f"| collisions | {m['collisions']['frames']} frames |",
+        f"| time | scan {m['scan_time_s']:.1f} s + travel {m['travel_time_s']:.1f} s; "
+        f"real-time factor {m['real_time_factor'] or 0:.1f} |",
+    ]
+    if "sphere_fit" in m:
+        fit = m["sphere_fit"]
+        lines.append(
+            f"| sphere fit | radius error {fit['radius_error_mm'] * 1e3:.2f} µm, "
+            f"centre error {fit['center_error_mm'] * 1e3:.2f} µm, "
+            f"form error P_F {fit['form_error_mm'] * 1e3:.1f} µm (noise σ {fit['noise_mm'] * 1e3:.0f} µm) |"
+        )
+    lines += [
+        "",
+        "Colours — part: covered cells by density (pale to dark green, low to high), missed target "
+        "cells red, outside the target grey; cloud: incidence angle (viridis: purple 0° to yellow at "
+        "the limit); waypoints: green reached, amber tilted, red unreachable, magenta in collision.",
+    ]
+    return "\n".join(lines)
+
+
+def blueprint() -> rrb.Blueprint:
+    """3D view of the cell and cloud, joint and coverage plots, rejection counts, metrics.
+
+    The cloud accumulates up to the time cursor (a visible time range on that entity only);
+    everything else shows the state at the cursor. The viewer opens at the end of the scan."""
+    grow = rrb.VisibleTimeRange(
+        "frame", start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative()
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(
+                name="Cell and cloud",
+                origin=WORLD,
+                contents=[
+                    f"+ /{WORLD}/**",
+                    f"- /{CELL}/visual_geometries/part/**",
+                    f"- /{CELL}/visual_geometries/world/**",
+                ],
+                overrides={f"/{WORLD}/cloud": rrb.VisibleTimeRanges(grow)},
+                eye_controls=rrb.EyeControls3D(position=(3.4, -3.0, 2.3), look_target=(1.3, 0.0, 0.7)),
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(name="Joint angles (deg)", origin="/plots/joints"),
+                rrb.TimeSeriesView(name="Joints, % of their range", origin="/plots/joint_range"),
+                rrb.TimeSeriesView(name="Coverage", origin="/plots/coverage"),
+                rrb.TimeSeriesView(name="Rejected rays", origin="/plots/rejections"),
+                rrb.TextDocumentView(name="Metrics", origin="/metrics"),
+                row_shares=[2, 2, 2, 2, 3],
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(timeline="frame", play_state="following", state="collapsed"),
+        collapse_panels=True,
+    )
 
 
 def write_recording(path: Path, run: Run) -> None:
     """Write the recording of ``run`` to ``path`` (an .rrd file)."""
-    recording = rr.RecordingStream("allscan_sim", recording_id=f"allscan-{run.scenario.name}")
-    recording.save(str(path))
-    tr = run.result.trajectory
-    frames = np.arange(len(tr.q))
-    times = [rr.TimeColumn("frame", sequence=frames), rr.TimeColumn("scan_time", duration=tr.time)]
-    recording.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec = rr.RecordingStream("allscan_sim", recording_id=f"allscan-{run.scenario.name}")
+    rec.save(str(path), default_blueprint=blueprint())
+    result, tr, scanner = run.result, run.result.trajectory, run.scenario.scanner()
+    count = len(tr.q)
+    frames = np.arange(count)
 
-    cell = run.cell
-    logger = MJCFLogger(cell.model, entity_path_prefix=CELL)
-    recording.set_time("frame", sequence=0)
-    recording.set_time("scan_time", duration=0.0)
-    logger.log_model(recording=recording)
-    with MJCFRecorder(logger, timeline_name="frame", recording=recording) as recorder:
-        for f in frames:
-            if tr.reachable[f]:
-                cell.set_joints(tr.q[f])
-            mujoco.mj_kinematics(cell.model, cell.data)
-            recorder.record(cell.data, sequence=int(f))
+    def times(index: np.ndarray) -> list:
+        return [rr.TimeColumn("frame", sequence=index), rr.TimeColumn("scan_time", duration=tr.time[index])]
 
-    result = run.result
-    counts = np.bincount(result.point_frame, minlength=len(frames))
-    recording.send_columns(
+    rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec.log("metrics", rr.TextDocument(metrics_markdown(run), media_type=rr.MediaType.MARKDOWN), static=True)
+    _log_cell(rec, run)
+    _log_path(rec, run)
+    _log_scanner(rec, run, scanner)
+    _log_part(rec, run)
+
+    # The cloud, frame by frame (the 3D view accumulates it up to the time cursor).
+    per_frame = np.bincount(result.point_frame, minlength=count)
+    colors = colormap(result.incidence, 0.0, scanner.max_incidence)
+    rec.send_columns(
         f"{WORLD}/cloud",
-        indexes=times,
-        columns=rr.Points3D.columns(positions=result.points).partition(counts),
+        indexes=times(frames),
+        columns=rr.Points3D.columns(positions=result.points.astype(np.float32), colors=colors).partition(
+            per_frame
+        ),
     )
-    recording.log(f"{WORLD}/path", rr.LineStrips3D([run.result.waypoints.points]), static=True)
-    recording.send_columns("joints", indexes=times, columns=rr.Scalars.columns(scalars=np.degrees(tr.q)))
-    recording.disconnect()
+    rec.log(f"{WORLD}/cloud", rr.Points3D.from_fields(radii=-2.0), static=True)  # 2 UI points
+
+    # Time series.
+    ok = np.flatnonzero(tr.reachable)
+    q_deg = np.degrees(tr.q[ok])
+    limits = kinematics.LIMITS
+    share = 200.0 * (tr.q[ok] - limits.lower) / (limits.upper - limits.lower) - 100.0
+    for j in range(6):
+        name = f"q{j + 1}"
+        rec.log(f"plots/joints/{name}", rr.SeriesLines(names=[name]), static=True)
+        rec.send_columns(
+            f"plots/joints/{name}", indexes=times(ok), columns=rr.Scalars.columns(scalars=q_deg[:, j])
+        )
+        rec.log(f"plots/joint_range/{name}", rr.SeriesLines(names=[name]), static=True)
+        rec.send_columns(
+            f"plots/joint_range/{name}", indexes=times(ok), columns=rr.Scalars.columns(scalars=share[:, j])
+        )
+    ends = np.array([0, count - 1]) if count else np.zeros(0, int)
+    for bound, value in (("lower_limit", -100.0), ("upper_limit", 100.0)):
+        rec.log(
+            f"plots/joint_range/{bound}",
+            rr.SeriesLines(colors=[(120, 120, 120)], names=[bound], widths=[1.0]),
+            static=True,
+        )
+        rec.send_columns(
+            f"plots/joint_range/{bound}",
+            indexes=times(ends),
+            columns=rr.Scalars.columns(scalars=np.full(len(ends), value)),
+        )
+    _, covered = coverage_history(run)
+    rec.log(
+        "plots/coverage/coverage", rr.SeriesLines(names=["coverage"], colors=[(40, 160, 220)]), static=True
+    )
+    rec.send_columns(
+        "plots/coverage/coverage", indexes=times(frames), columns=rr.Scalars.columns(scalars=covered)
+    )
+    threshold = run.scenario.checks().min_coverage
+    rec.log(
+        "plots/coverage/target",
+        rr.SeriesLines(names=["min_coverage"], colors=[(120, 120, 120)], widths=[1.0]),
+        static=True,
+    )
+    rec.send_columns(
+        "plots/coverage/target",
+        indexes=times(ends),
+        columns=rr.Scalars.columns(scalars=np.full(len(ends), threshold)),
+    )
+    rejected = np.cumsum(result.frame_rejected, axis=0)
+    for k, reason in enumerate(REJECT_REASONS):
+        rec.log(f"plots/rejections/{reason}", rr.SeriesLines(names=[reason]), static=True)
+        rec.send_columns(
+            f"plots/rejections/{reason}",
+            indexes=times(frames),
+            columns=rr.Scalars.columns(scalars=rejected[:, k]),
+        )
+    rec.flush()
+    rec.disconnect()
+
+
+def _log_cell(rec: rr.RecordingStream, run: Run) -> None:
+    """Robot, scanner and floor geometry once (rerun-loader-mjcf); every body's pose per frame,
+    on both timelines (the loader's own recorder writes one timeline only)."""
+    cell, tr = run.cell, run.result.trajectory
+    logger = MJCFLogger(cell.model, entity_path_prefix=CELL)
+    rec.set_time("frame", sequence=0)
+    rec.set_time("scan_time", duration=0.0)
+    logger.log_model(recording=rec)
+    rec.reset_time()
+    count, nbody = len(tr.q), cell.model.nbody
+    if not count:
+        return
+    positions, quaternions = np.empty((count, nbody, 3)), np.empty((count, nbody, 4))
+    cell.set_joints(np.zeros(6))  # home until the first reachable frame
+    for f in range(count):
+        if tr.reachable[f]:
+            cell.set_joints(tr.q[f])
+        positions[f], quaternions[f] = cell.data.xpos, cell.data.xquat
+    index = [rr.TimeColumn("frame", sequence=np.arange(count)), rr.TimeColumn("scan_time", duration=tr.time)]
+    for body in range(nbody):
+        name = cell.model.body(body).name or f"body_{body}"
+        rec.send_columns(
+            logger.paths.body_path(name),
+            indexes=index,
+            columns=rr.Transform3D.columns(
+                translation=positions[:, body], quaternion=quaternions[:, body][:, [1, 2, 3, 0]]
+            ),
+        )
+
+
+def _log_path(rec: rr.RecordingStream, run: Run) -> None:
+    wp = run.result.waypoints
+    strips = [wp.points[wp.pass_index == k] for k in np.unique(wp.pass_index)]
+    rec.log(f"{WORLD}/path", rr.LineStrips3D(strips, colors=[(90, 170, 255)], radii=-1.0), static=True)
+    rec.log(
+        f"{WORLD}/waypoints",
+        rr.AnnotationContext(
+            [
+                rr.AnnotationInfo(id=i, label=name, color=STATUS_COLORS[name])
+                for i, name in enumerate(WAYPOINT_STATUSES)
+            ]
+        ),
+        static=True,
+    )
+    rec.log(
+        f"{WORLD}/waypoints",
+        rr.Points3D(wp.points, class_ids=run.result.waypoint_status, radii=-2.5),
+        static=True,
+    )
+
+
+def _log_scanner(rec: rr.RecordingStream, run: Run, scanner) -> None:
+    """Laser lines, beam point and depth-of-field box of every scanning frame."""
+    tr, hits = run.result.trajectory, run.result.scans.hits
+    shot = np.array(sorted(hits), dtype=int)
+    if not len(shot):
+        return
+    index = [rr.TimeColumn("frame", sequence=shot), rr.TimeColumn("scan_time", duration=tr.time[shot])]
+    scanner_pose = kinematics.fk(tr.q[shot], "scanner")
+    emitter = scanner_pose[:, :3, 3]
+    strips, per_frame = [], []
+    for k, f in enumerate(shot):
+        lines = hits[f]
+        drawn = 0
+        for line in lines:
+            line = line[np.isfinite(line[:, 0])]
+            if len(line):
+                strips.append(np.vstack([emitter[k], line, emitter[k]]))
+                drawn += 1
+        per_frame.append(drawn)
+    rec.send_columns(
+        f"{WORLD}/scanner/laser",
+        indexes=index,
+        columns=rr.LineStrips3D.columns(strips=strips).partition(per_frame),
+    )
+    rec.log(
+        f"{WORLD}/scanner/laser", rr.LineStrips3D.from_fields(colors=[(255, 40, 40)], radii=-1.0), static=True
+    )
+    beam = kinematics.fk(tr.q[shot], "beam", standoff=scanner.standoff)[:, :3, 3]
+    rec.send_columns(f"{WORLD}/scanner/beam", indexes=index, columns=rr.Points3D.columns(positions=beam))
+    rec.log(f"{WORLD}/scanner/beam", rr.Points3D.from_fields(colors=[(255, 0, 255)], radii=-5.0), static=True)
+    near, far = scanner.depth_of_field
+    axis = scanner_pose[:, :3, 2]
+    centers = emitter + 0.5 * (near + far) * axis
+    quaternions = _quaternions_xyzw(scanner_pose[:, :3, :3])
+    half = np.array(
+        [0.5 * scanner.stripe_length * far / scanner.standoff, 0.01, 0.5 * (far - near)], dtype=np.float32
+    )
+    rec.send_columns(
+        f"{WORLD}/scanner/depth_of_field",
+        indexes=index,
+        columns=rr.Boxes3D.columns(
+            centers=centers, half_sizes=np.tile(half, (len(shot), 1)), quaternions=quaternions
+        ),
+    )
+    rec.log(
+        f"{WORLD}/scanner/depth_of_field",
+        rr.Boxes3D.from_fields(
+            colors=[(255, 160, 60)], fill_mode=rr.components.FillMode.MajorWireframe, radii=-0.75
+        ),
+        static=True,
+    )
+
+
+def _quaternions_xyzw(rotations: np.ndarray) -> np.ndarray:
+    """Unit quaternions (N, 4), x y z w, of rotation matrices (N, 3, 3)."""
+    out = np.empty((len(rotations), 4))
+    for k, r in enumerate(rotations):
+        q = np.empty(4)
+        mujoco.mju_mat2Quat(q, r.ravel())  # w x y z
+        out[k] = (*q[1:], q[0])
+    return out
+
+
+def _log_part(rec: rr.RecordingStream, run: Run) -> None:
+    """The part as a mesh whose colours show the coverage so far, updated every second."""
+    mesh = part_mesh(run)
+    target, tr = run.target, run.result.trajectory
+    cell_of_vertex = target.locate(mesh.vertices)
+    counts = coverage.cell_counts(target, run.result.points)
+    density = counts / (target.areas * 1e6)
+    covered_final = counts >= run.scenario.min_points_per_cell
+    low, high = np.percentile(density[covered_final], [5, 95]) if covered_final.any() else (0.0, 1.0)
+    covered_at, _ = coverage_history(run)
+    rec.log(
+        f"{WORLD}/part",
+        rr.Mesh3D(
+            vertex_positions=mesh.vertices, triangle_indices=mesh.faces, vertex_normals=mesh.vertex_normals
+        ),
+        static=True,
+    )
+    count = len(tr.q)
+    if not count:
+        return
+    keys = np.unique(
+        np.searchsorted(tr.time, np.arange(0.0, tr.time[-1], PART_KEYFRAME_S)).clip(0, count - 1)
+    )
+    keys = np.unique(np.append(keys, count - 1))
+    inside = cell_of_vertex >= 0
+    cell_density = colormap(density, low, high, GREENS)
+    colors = []
+    for f in keys:
+        c = np.tile(np.array(OUTSIDE, dtype=np.uint8), (len(mesh.vertices), 1))
+        cell = cell_of_vertex[inside]
+        done = (covered_at[cell] >= 0) & (covered_at[cell] <= f)
+        c[np.flatnonzero(inside)[done]] = cell_density[cell[done]]
+        c[np.flatnonzero(inside)[~done]] = MISSED
+        colors.append(c)
+    rec.send_columns(
+        f"{WORLD}/part",
+        indexes=[rr.TimeColumn("frame", sequence=keys), rr.TimeColumn("scan_time", duration=tr.time[keys])],
+        columns=rr.Mesh3D.columns(vertex_colors=np.concatenate(colors)).partition(
+            [len(mesh.vertices)] * len(keys)
+        ),
+    )

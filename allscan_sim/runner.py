@@ -11,7 +11,7 @@ from pathlib import Path
 from . import coverage, outputs
 from .cell import Cell
 from .scenario import Scenario
-from .simulate import ScanResult, simulate
+from .simulate import ScanResult, assemble, plan_trajectory, scan_frames
 from .surfaces import MeshSurface, Sphere, TargetCells
 
 
@@ -42,8 +42,14 @@ class Run:
         }
 
 
-def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None) -> Run:
-    """Build the cell and path of ``scenario``, simulate the scan, compute metrics and checks."""
+HIT_STRIDE = 8  # keep every 8th ray's hit per frame for drawing the laser lines in the recording
+
+
+def run_scenario(
+    scenario: Scenario, *, progress: Callable[[int, int], None] | None = None, keep_hits: bool = False
+) -> Run:
+    """Build the cell and path of ``scenario``, simulate the scan, compute metrics and checks.
+    ``progress(done, total)`` is called per frame; ``keep_hits`` keeps laser hits for drawing."""
     start = time.perf_counter()
     surface = scenario.surface()
     scanner = scenario.scanner()
@@ -51,10 +57,21 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
     cell = Cell.with_part(surface, standoff=scanner.standoff, camera_offsets=scanner.camera_offsets())
     waypoints = scenario.waypoints(surface, scanner, target)
     setup = time.perf_counter() - start
-    result = simulate(
-        cell, surface, waypoints, scanner, speed=scenario.speed, max_tilt=scenario.max_tilt, progress=progress
+    plan, trajectory = plan_trajectory(
+        surface, waypoints, scanner, speed=scenario.speed, max_tilt=scenario.max_tilt
     )
-    result.wall_time["setup"] = setup
+    ik = time.perf_counter() - start - setup
+    total, done = len(trajectory.q), [0]
+
+    def advance(n: int) -> None:
+        done[0] += n
+        if progress is not None:
+            progress(done[0], total)
+
+    scans = scan_frames(
+        cell, trajectory, scanner, range(total), hit_stride=HIT_STRIDE if keep_hits else 0, progress=advance
+    )
+    result = assemble(waypoints, plan, trajectory, scans, {"setup": setup, "ik": ik, **scans.seconds})
     t0 = time.perf_counter()
     metrics = coverage.metrics(
         result,

@@ -293,24 +293,164 @@ def _link(q_from: np.ndarray, q_to: np.ndarray, frame_rate: float, limits: Joint
 
 
 @dataclass
+class FrameScans:
+    """What scanning a set of frames produced. Points are in frame order, so scans of disjoint
+    frame sets merge (``merge_scans``) into exactly what one pass over all of them gives."""
+
+    frames: np.ndarray  # (K,) trajectory frame indices that were simulated (reachable)
+    collision: np.ndarray  # (K,) bool: a penetrating contact at that frame
+    collisions: list[tuple[int, str, str, float]]  # (frame, body, body, penetration m)
+    points: np.ndarray  # (P, 3) accepted points, world, m
+    normals: np.ndarray  # (P, 3)
+    incidence: np.ndarray  # (P,) rad
+    standoff_error: np.ndarray  # (P,) m
+    point_frame: np.ndarray  # (P,) trajectory frame of each point
+    rejected: np.ndarray  # (K, len(REJECT_REASONS)) rejected rays per frame and reason
+    rays_cast: int
+    hits: dict[int, np.ndarray]  # frame -> (lines, k, 3) float32 true hits, every hit_stride-th ray
+    seconds: dict[str, float]  # wall time by stage
+
+
+def scan_frames(
+    cell: Cell,
+    trajectory: Trajectory,
+    scanner: LaserLineScanner,
+    frames: np.ndarray,
+    *,
+    hit_stride: int = 0,
+    progress: Callable[[int], None] | None = None,
+) -> FrameScans:
+    """Collision check every reachable frame of ``frames`` and scan those that scan (and do not
+    collide). ``hit_stride`` > 0 keeps every hit_stride-th ray hit for drawing the laser lines.
+    ``progress(1)`` is called per frame done."""
+    caster = RayCaster(cell, scanner)
+    frames = np.asarray([f for f in frames if trajectory.reachable[f]], dtype=int)
+    collision = np.zeros(len(frames), dtype=bool)
+    rejected = np.zeros((len(frames), len(REJECT_REASONS)), dtype=np.int64)
+    collisions: list[tuple[int, str, str, float]] = []
+    scans, hits = [], {}
+    t_kin = t_ray = 0.0
+    for k, f in enumerate(frames):
+        t1 = time.perf_counter()
+        cell.set_joints(trajectory.q[f])
+        found = contacts(cell)
+        t2 = time.perf_counter()
+        t_kin += t2 - t1
+        if found:
+            collision[k] = True
+            collisions.extend((int(f), *c) for c in found)
+        elif trajectory.scanning[f]:
+            frame = caster.scan(int(f))
+            scans.append((frame, f))
+            rejected[k] = [frame.rejected[r] for r in REJECT_REASONS]
+            if hit_stride:
+                per_line = frame.hits.reshape(scanner.lines, scanner.points_per_line, 3)
+                hits[int(f)] = per_line[:, ::hit_stride].astype(np.float32)
+        t_ray += time.perf_counter() - t2
+        if progress is not None:
+            progress(1)
+
+    def gather(attr: str, width: int) -> np.ndarray:
+        parts = [getattr(fr, attr) for fr, _ in scans]
+        return np.concatenate(parts) if parts else np.zeros((0, width) if width else 0)
+
+    point_frame = [np.full(len(fr.points), f) for fr, f in scans]
+    return FrameScans(
+        frames=frames,
+        collision=collision,
+        collisions=collisions,
+        points=gather("points", 3),
+        normals=gather("normals", 3),
+        incidence=gather("incidence", 0),
+        standoff_error=gather("standoff_error", 0),
+        point_frame=np.concatenate(point_frame) if point_frame else np.zeros(0, dtype=int),
+        rejected=rejected,
+        rays_cast=caster.rays_cast,
+        hits=hits,
+        seconds={"kinematics_collision": t_kin, "rays": t_ray},
+    )
+
+
+def merge_scans(parts: list[FrameScans]) -> FrameScans:
+    """Concatenate scans of disjoint frame sets, in frame order."""
+    parts = sorted(parts, key=lambda p: p.frames[0] if len(p.frames) else -1)
+
+    def cat(attr: str) -> np.ndarray:
+        return np.concatenate([getattr(p, attr) for p in parts])
+
+    return FrameScans(
+        frames=cat("frames"),
+        collision=cat("collision"),
+        collisions=sorted(c for p in parts for c in p.collisions),
+        points=cat("points"),
+        normals=cat("normals"),
+        incidence=cat("incidence"),
+        standoff_error=cat("standoff_error"),
+        point_frame=cat("point_frame"),
+        rejected=cat("rejected"),
+        rays_cast=sum(p.rays_cast for p in parts),
+        hits={f: h for p in parts for f, h in p.hits.items()},
+        seconds={k: sum(p.seconds.get(k, 0.0) for p in parts) for k in parts[0].seconds} if parts else {},
+    )
+
+
+@dataclass
 class ScanResult:
     """Everything a run produced; metrics are derived from it in ``coverage.metrics``."""
 
     waypoints: Waypoints
     plan: WaypointPlan
     trajectory: Trajectory
-    points: np.ndarray  # (P, 3) accepted points, world, m
-    normals: np.ndarray  # (P, 3)
-    incidence: np.ndarray  # (P,) rad
-    standoff_error: np.ndarray  # (P,) m
-    point_frame: np.ndarray  # (P,) frame index into trajectory
-    rejected: dict[str, int]
-    rays_cast: int
-    collision_frames: np.ndarray  # (F,) bool
-    collisions: list[tuple[int, str, str, float]]  # (frame, body, body, penetration m)
+    scans: FrameScans
     waypoint_status: np.ndarray  # (N,) index into WAYPOINT_STATUSES
     wall_time: dict[str, float] = field(default_factory=dict)  # stage -> s
-    frame_hits: list[np.ndarray] = field(default_factory=list)  # per scan frame (R, 3) true hits
+
+    # The cloud and the per-frame results, indexed like the trajectory.
+    @property
+    def points(self) -> np.ndarray:
+        return self.scans.points
+
+    @property
+    def normals(self) -> np.ndarray:
+        return self.scans.normals
+
+    @property
+    def incidence(self) -> np.ndarray:
+        return self.scans.incidence
+
+    @property
+    def standoff_error(self) -> np.ndarray:
+        return self.scans.standoff_error
+
+    @property
+    def point_frame(self) -> np.ndarray:
+        return self.scans.point_frame
+
+    @property
+    def rays_cast(self) -> int:
+        return self.scans.rays_cast
+
+    @property
+    def collisions(self) -> list[tuple[int, str, str, float]]:
+        return self.scans.collisions
+
+    @property
+    def collision_frames(self) -> np.ndarray:
+        """(F,) bool over the trajectory."""
+        out = np.zeros(len(self.trajectory.q), dtype=bool)
+        out[self.scans.frames[self.scans.collision]] = True
+        return out
+
+    @property
+    def frame_rejected(self) -> np.ndarray:
+        """(F, len(REJECT_REASONS)) rejected rays per trajectory frame."""
+        out = np.zeros((len(self.trajectory.q), len(REJECT_REASONS)), dtype=np.int64)
+        out[self.scans.frames] = self.scans.rejected
+        return out
+
+    @property
+    def rejected(self) -> dict[str, int]:
+        return dict(zip(REJECT_REASONS, self.scans.rejected.sum(axis=0).tolist(), strict=True))
 
     @property
     def scan_time(self) -> float:
@@ -330,6 +470,21 @@ def contacts(cell: Cell) -> list[tuple[str, str, float]]:
     return out
 
 
+def plan_trajectory(
+    surface: Sphere | MeshSurface,
+    waypoints: Waypoints,
+    scanner: LaserLineScanner,
+    *,
+    speed: float,
+    max_tilt: float,
+) -> tuple[WaypointPlan, Trajectory]:
+    """Waypoint orientations and the timed joint trajectory through them."""
+    plan = plan_waypoints(waypoints, Orientations.search(max_tilt), standoff=scanner.standoff)
+    frames = frames_along(waypoints, plan, surface, spacing=speed / scanner.frame_rate)
+    trajectory = solve_frames(frames, standoff=scanner.standoff, speed=speed, frame_rate=scanner.frame_rate)
+    return plan, trajectory
+
+
 def simulate(
     cell: Cell,
     surface: Sphere | MeshSurface,
@@ -338,72 +493,30 @@ def simulate(
     *,
     speed: float,
     max_tilt: float,
-    keep_hits: bool = False,
-    progress: Callable[[int, int], None] | None = None,
+    hit_stride: int = 0,
+    progress: Callable[[int], None] | None = None,
 ) -> ScanResult:
-    """Plan, drive and scan the whole path in ``cell``. ``progress(done, total)`` per frame."""
-    wall = {}
+    """Plan, drive and scan the whole path in ``cell`` (one process)."""
     t0 = time.perf_counter()
-    plan = plan_waypoints(waypoints, Orientations.search(max_tilt), standoff=scanner.standoff)
-    frames = frames_along(waypoints, plan, surface, spacing=speed / scanner.frame_rate)
-    trajectory = solve_frames(frames, standoff=scanner.standoff, speed=speed, frame_rate=scanner.frame_rate)
-    wall["ik"] = time.perf_counter() - t0
-
-    caster = RayCaster(cell, scanner)
-    count = len(trajectory.q)
-    collision = np.zeros(count, dtype=bool)
-    collisions: list[tuple[int, str, str, float]] = []
-    clouds, rejected = [], dict.fromkeys(REJECT_REASONS, 0)
-    hits_per_frame = []
-    t_kin = t_ray = 0.0
-    for f in range(count):
-        if not trajectory.reachable[f]:
-            continue
-        t1 = time.perf_counter()
-        cell.set_joints(trajectory.q[f])
-        found = contacts(cell)
-        t2 = time.perf_counter()
-        t_kin += t2 - t1
-        if found:
-            collision[f] = True
-            collisions.extend((f, *c) for c in found)
-        if trajectory.scanning[f] and not collision[f]:
-            frame = caster.scan(f)
-            clouds.append((frame, f))
-            for reason, n in frame.rejected.items():
-                rejected[reason] += n
-            if keep_hits:
-                hits_per_frame.append(frame.hits)
-        t_ray += time.perf_counter() - t2
-        if progress is not None:
-            progress(f + 1, count)
-    wall["kinematics_collision"] = t_kin
-    wall["rays"] = t_ray
-
-    def gather(attr: str, width: int) -> np.ndarray:
-        parts = [getattr(fr, attr) for fr, _ in clouds]
-        return np.concatenate(parts) if parts else np.zeros((0, width) if width else 0)
-
-    point_frame = (
-        np.concatenate([np.full(len(fr.points), f) for fr, f in clouds]) if clouds else np.zeros(0, int)
+    plan, trajectory = plan_trajectory(surface, waypoints, scanner, speed=speed, max_tilt=max_tilt)
+    ik_time = time.perf_counter() - t0
+    scans = scan_frames(
+        cell, trajectory, scanner, np.arange(len(trajectory.q)), hit_stride=hit_stride, progress=progress
     )
+    return assemble(waypoints, plan, trajectory, scans, {"ik": ik_time, **scans.seconds})
+
+
+def assemble(
+    waypoints: Waypoints,
+    plan: WaypointPlan,
+    trajectory: Trajectory,
+    scans: FrameScans,
+    wall: dict[str, float],
+) -> ScanResult:
+    """The ScanResult of a plan and its frames' scans; waypoints with a colliding frame get
+    status 'collision'."""
     status = plan.status.copy()
-    hit_wp = trajectory.waypoint[collision & (trajectory.waypoint >= 0)]
-    status[np.unique(hit_wp)] = WAYPOINT_STATUSES.index("collision")
-    return ScanResult(
-        waypoints=waypoints,
-        plan=plan,
-        trajectory=trajectory,
-        points=gather("points", 3),
-        normals=gather("normals", 3),
-        incidence=gather("incidence", 0),
-        standoff_error=gather("standoff_error", 0),
-        point_frame=point_frame,
-        rejected=rejected,
-        rays_cast=caster.rays_cast,
-        collision_frames=collision,
-        collisions=collisions,
-        waypoint_status=status,
-        wall_time=wall,
-        frame_hits=hits_per_frame,
-    )
+    colliding = scans.frames[scans.collision]
+    hit_wp = trajectory.waypoint[colliding]
+    status[np.unique(hit_wp[hit_wp >= 0])] = WAYPOINT_STATUSES.index("collision")
+    return ScanResult(waypoints, plan, trajectory, scans, status, wall)

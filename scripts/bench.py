@@ -110,8 +110,66 @@ def table(measured: list[tuple[str, str, float]], count: int, *, unit: str) -> s
     return "\n".join(lines) + "\n"
 
 
-SECTIONS: dict[str, Callable[[int, int], str]] = {"kinematics": bench_kinematics}
-FULL_SIZES = {"kinematics": 100_000}
+def bench_end_to_end(points_per_line: int, repeat: int) -> str:
+    """The default scenario: wall time by stage, real-time factor, and the Rerun recording's
+    size and cost (measured with and without it, best of ``repeat``)."""
+    import tempfile
+
+    from allscan_sim.runner import run_scenario, write_run
+    from allscan_sim.scenario import Scenario
+
+    scenario = Scenario.load()
+    scenario.data["scanner"]["points_per_line"] = points_per_line
+    best: dict[str, float] = {}
+    size = 0
+    for _ in range(repeat):
+        start = time.perf_counter()
+        run = run_scenario(scenario, keep_hits=True)
+        simulated = time.perf_counter() - start
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            write_run(run, Path(tmp), recording=False)
+            files = time.perf_counter() - t0
+            from allscan_sim.record import write_recording
+
+            t0 = time.perf_counter()
+            write_recording(Path(tmp) / "scan.rrd", run)
+            recording = time.perf_counter() - t0
+            size = (Path(tmp) / "scan.rrd").stat().st_size
+        stages = {
+            **run.metrics["wall_time_s"],
+            "writing files": files,
+            "recording": recording,
+            "run": simulated,
+        }
+        for key, value in stages.items():
+            best[key] = min(best.get(key, np.inf), value)
+    scan_time = run.metrics["total_time_s"]
+    total_without = best["run"] + best["writing files"]
+    total_with = total_without + best["recording"]
+    rows = [
+        f"| {k} | {best[k]:.3f} |"
+        for k in ("setup", "ik", "kinematics_collision", "rays", "metrics", "writing files", "recording")
+    ]
+    return (
+        f"## End to end: the default scenario ({points_per_line} points per line, "
+        f"{run.metrics['frames']} frames, {run.metrics['points']:,} points)\n\n"
+        "| stage | wall time (s) |\n|---|---|\n" + "\n".join(rows) + "\n\n"
+        f"- Simulated scan and travel time: {scan_time:.1f} s.\n"
+        f"- Real-time factor (scan time ÷ wall time): {scan_time / total_without:.1f} without the recording, "
+        f"{scan_time / total_with:.1f} with it.\n"
+        f"- Recording `scan.rrd`: {size / 1e6:.1f} MB, writing it adds {best['recording']:.2f} s = "
+        f"{100 * best['recording'] / total_without:.0f} % to the run's wall time without it "
+        f"({total_without:.2f} s).\n"
+    )
+
+
+SECTIONS: dict[str, Callable[[int, int], str]] = {
+    "kinematics": bench_kinematics,
+    "end_to_end": bench_end_to_end,
+}
+FULL_SIZES = {"kinematics": 100_000, "end_to_end": 200}
+QUICK_SIZES = {"kinematics": 100, "end_to_end": 10}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -135,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         "",
     ]
     for name in names:
-        size = 100 if args.quick else FULL_SIZES[name]
+        size = QUICK_SIZES[name] if args.quick else FULL_SIZES[name]
         parts.append(SECTIONS[name](size, repeat))
     text = "\n".join(parts)
     if args.out:
