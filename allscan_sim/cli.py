@@ -68,13 +68,25 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     run.add_argument(
-        "scenario", nargs="?", type=Path, help="scenario TOML file (default: the embedded default scenario)"
+        "scenario",
+        nargs="*",
+        type=Path,
+        help="scenario TOML file(s) (default: the embedded default scenario); with several, each "
+        "writes to DIR/<its file name without .toml>/",
     )
     run.add_argument(
         "--out", type=Path, required=True, metavar="DIR", help="output directory (created if needed)"
     )
     run.add_argument("--seed", type=int, help="override scanner.seed (the noise seed)")
     run.add_argument("--no-rrd", action="store_true", help="do not write the Rerun recording scan.rrd")
+    run.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="processes to use: one scenario's frames are spread over them, several scenarios run "
+        "side by side (results are identical to --workers 1)",
+    )
     run.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     view = sub.add_parser(
         "view",
@@ -136,22 +148,67 @@ def _summary(run, files) -> str:
     return "\n".join(lines)
 
 
+def _run_one(
+    scenario, out_dir: Path, *, recording: bool, workers: int, show_progress: bool
+) -> tuple[str, list[str]]:
+    """Run one scenario into ``out_dir``; returns its summary and the names of failed checks."""
+    from .outputs import staging_dir
+    from .runner import run_scenario, write_run
+
+    with staging_dir(out_dir) as staging:
+        progress, close = _progress(show_progress)
+        try:
+            run = run_scenario(
+                scenario, workdir=staging, workers=workers, progress=progress, keep_hits=recording
+            )
+        finally:
+            close()
+        files = write_run(run, out_dir, staging=staging, recording=recording)
+    return _summary(run, files), [c["name"] for c in run.checks if not c["passed"]]
+
+
 def _run(args) -> int:
     from .outputs import prepare_output_dir
-    from .runner import run_scenario, write_run
     from .scenario import Scenario
 
-    scenario = Scenario.load(args.scenario, seed=args.seed)
+    if args.workers < 1:
+        raise AllscanError(f"--workers: must be at least 1, got {args.workers}")
+    paths = args.scenario or [None]
+    scenarios = [Scenario.load(p, seed=args.seed) for p in paths]
+    for scenario in scenarios:
+        scenario.surface()  # a missing or bad mesh file is an input error: find it before running
+    names = [s.name for s in scenarios]
+    if len(set(names)) < len(names):
+        raise AllscanError(
+            f"scenario: file names must differ, they name the output folders: {', '.join(names)}"
+        )
     out_dir = prepare_output_dir(args.out)
-    progress, close = _progress(not args.quiet and sys.stderr.isatty())
-    try:
-        run = run_scenario(scenario, progress=progress, keep_hits=not args.no_rrd)
-    finally:
-        close()
-    files = write_run(run, out_dir, recording=not args.no_rrd)
-    if not args.quiet:
-        print(_summary(run, files))
-    failed = [c["name"] for c in run.checks if not c["passed"]]
+    recording, show = not args.no_rrd, not args.quiet and sys.stderr.isatty()
+    if len(scenarios) == 1:
+        outcomes = [
+            _run_one(scenarios[0], out_dir, recording=recording, workers=args.workers, show_progress=show)
+        ]
+    else:
+        dirs = [prepare_output_dir(out_dir / s.name) for s in scenarios]
+        jobs = [(s, d) for s, d in zip(scenarios, dirs, strict=True)]
+        if args.workers > 1:
+            import multiprocessing
+
+            with multiprocessing.get_context("spawn").Pool(min(args.workers, len(jobs))) as pool:
+                pending = [
+                    pool.apply_async(
+                        _run_one, (s, d), {"recording": recording, "workers": 1, "show_progress": False}
+                    )
+                    for s, d in jobs
+                ]
+                outcomes = [job.get() for job in pending]
+        else:
+            outcomes = [_run_one(s, d, recording=recording, workers=1, show_progress=show) for s, d in jobs]
+    failed = []
+    for scenario, (summary, failures) in zip(scenarios, outcomes, strict=True):
+        if not args.quiet:
+            print(summary)
+        failed += [f"{scenario.name}: {name}" if len(scenarios) > 1 else name for name in failures]
     if failed:
         print(f"allscan: checks failed: {', '.join(failed)}", file=sys.stderr)
         return EXIT_CHECK_FAILED

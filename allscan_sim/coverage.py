@@ -16,40 +16,73 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kinematics
+from .cloud import CHUNK, chunks, xyz
 from .simulate import WAYPOINT_STATUSES, ScanResult
 from .surfaces import Sphere, TargetCells
 
 
-def cell_counts(target: TargetCells, points: np.ndarray) -> np.ndarray:
-    """Accepted points per target cell (M,)."""
-    cells = target.locate(points)
-    return np.bincount(cells[cells >= 0], minlength=len(target))
+def locate_cloud(target: TargetCells, cloud: np.ndarray) -> np.ndarray:
+    """The target cell of every record (P,) int32, -1 outside the target (in chunks)."""
+    out = np.empty(len(cloud), dtype=np.int32)
+    for start in range(0, len(cloud), CHUNK):
+        out[start : start + CHUNK] = target.locate(xyz(cloud[start : start + CHUNK]))
+    return out
+
+
+def cell_counts(target: TargetCells, point_cells: np.ndarray) -> np.ndarray:
+    """Accepted points per target cell (M,), from each point's cell (-1: outside)."""
+    return np.bincount(point_cells[point_cells >= 0], minlength=len(target))
 
 
 def coverage_fraction(target: TargetCells, counts: np.ndarray, min_points: int) -> float:
     return float(target.areas[counts >= min_points].sum() / target.area)
 
 
-def fit_sphere(points: np.ndarray, iterations: int = 20) -> tuple[np.ndarray, float]:
-    """Least-squares (geometric) sphere through ``points`` (N, 3): (centre (3,), radius).
+def fit_sphere(cloud: np.ndarray, iterations: int = 10) -> tuple[np.ndarray, float]:
+    """Least-squares (geometric) sphere through cloud records: (centre (3,), radius), m.
 
-    Algebraic fit for the start, then Gauss-Newton on the radial residuals |p - c| - r.
+    Algebraic fit for the start, then Gauss-Newton on the radial residuals |p - c| - r; both
+    accumulate their normal equations chunk by chunk, so memory stays flat in the cloud size.
     """
-    a = np.c_[2.0 * points, np.ones(len(points))]
-    b = np.sum(points**2, axis=1)
-    x = np.linalg.lstsq(a, b, rcond=None)[0]
-    center = x[:3]
-    radius = float(np.sqrt(x[3] + center @ center))
+
+    def solve(rows) -> np.ndarray:
+        lhs, rhs = np.zeros((4, 4)), np.zeros(4)
+        for a, b in rows:
+            lhs += a.T @ a
+            rhs += a.T @ b
+        return np.linalg.solve(lhs, rhs)
+
+    def algebraic():
+        for part in chunks(cloud):
+            p = xyz(part)
+            yield np.c_[2.0 * p, np.ones(len(p))], np.sum(p**2, axis=1)
+
+    x = solve(algebraic())
+    center, radius = x[:3], float(np.sqrt(x[3] + x[:3] @ x[:3]))
+
+    def linearised():
+        for part in chunks(cloud):
+            offset = xyz(part) - center
+            distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
+            yield np.c_[-offset / distance[:, None], -np.ones(len(offset))], -(distance - radius)
+
     for _ in range(iterations):
-        offset = points - center
-        distance = np.linalg.norm(offset, axis=1)
-        residual = distance - radius
-        jacobian = np.c_[-offset / distance[:, None], -np.ones(len(points))]
-        step = np.linalg.lstsq(jacobian, -residual, rcond=None)[0]
+        step = solve(linearised())
         center, radius = center + step[:3], radius + float(step[3])
-        if np.max(np.abs(step)) < 1e-12:
+        if np.max(np.abs(step)) < 1e-10:  # 0.1 nm: converged (rounding noise of the sums is ~1e-13)
             break
     return center, radius
+
+
+def radial_residuals(cloud: np.ndarray, center: np.ndarray, radius: float) -> tuple[float, float, float]:
+    """(min, max, rms) of |p - c| - r over cloud records, in chunks."""
+    low, high, squares = np.inf, -np.inf, 0.0
+    for part in chunks(cloud):
+        offset = xyz(part) - center
+        residual = np.sqrt(np.einsum("ij,ij->i", offset, offset)) - radius
+        low, high = min(low, residual.min()), max(high, residual.max())
+        squares += float(residual @ residual)
+    return low, high, float(np.sqrt(squares / len(cloud)))
 
 
 @dataclass(frozen=True)
@@ -78,16 +111,20 @@ class Checks:
         return results
 
 
-def _stats(values: np.ndarray, scale: float) -> dict:
+def _stats(values: np.ndarray) -> dict:
     if len(values) == 0:
         return {"mean": None, "p95": None, "max": None}
-    v = values * scale
-    return {"mean": float(v.mean()), "p95": float(np.percentile(v, 95)), "max": float(v.max())}
+    return {
+        "mean": float(values.mean(dtype=np.float64)),
+        "p95": float(np.percentile(values, 95)),
+        "max": float(values.max()),
+    }
 
 
 def metrics(
     result: ScanResult,
     target: TargetCells,
+    point_cells: np.ndarray,
     *,
     surface,
     min_points_per_cell: int,
@@ -96,11 +133,13 @@ def metrics(
     wall_time: float,
     point_label=None,
 ) -> dict:
-    """The metrics dict of a run (see module docstring for definitions).
+    """The metrics dict of a run (see module docstring for definitions); ``point_cells`` (P,)
+    is each cloud point's target cell (``locate_cloud``).
 
     ``point_label(points (K, 3)) -> list[dict]`` describes waypoint locations (e.g. alpha/beta).
     """
-    counts = cell_counts(target, result.points)
+    cloud = result.cloud
+    counts = cell_counts(target, point_cells)
     covered = counts >= min_points_per_cell
     density = counts[covered] / (target.areas[covered] * 1e6)  # points per mm²
     tr = result.trajectory
@@ -163,16 +202,16 @@ def metrics(
             "median": float(np.median(density)) if len(density) else 0.0,
             "p5": float(np.percentile(density, 5)) if len(density) else 0.0,
         },
-        "points": len(result.points),
+        "points": len(cloud),
         "frames": len(tr.q),
         "scan_frames": int(tr.scanning.sum()),
         "unreachable_frames": int((~reach).sum()),
         "rays_cast": result.rays_cast,
         "rejected": dict(result.rejected),
-        "incidence_deg": _stats(result.incidence, 180.0 / np.pi),
+        "incidence_deg": _stats(np.asarray(cloud["incidence_deg"])),
         "standoff_error_mm": {
-            **_stats(np.abs(result.standoff_error), 1e3),
-            "mean_signed": float(result.standoff_error.mean() * 1e3) if len(result.points) else None,
+            **_stats(np.abs(np.asarray(cloud["standoff_error_mm"]))),
+            "mean_signed": float(cloud["standoff_error_mm"].mean(dtype=np.float64)) if len(cloud) else None,
         },
         "waypoints": {
             "total": len(status),
@@ -197,16 +236,16 @@ def metrics(
         "wall_time_s": {**{k: float(v) for k, v in result.wall_time.items()}, "total": wall_time},
         "real_time_factor": total_time / wall_time if wall_time > 0 else None,
     }
-    if isinstance(surface, Sphere) and len(result.points) >= 4:
-        center, radius = fit_sphere(result.points)
-        residual = np.linalg.norm(result.points - center, axis=1) - radius
+    if isinstance(surface, Sphere) and len(cloud) >= 4:
+        center, radius = fit_sphere(cloud)
+        low, high, rms = radial_residuals(cloud, center, radius)
         out["sphere_fit"] = {
             "radius_mm": radius * 1e3,
             "radius_error_mm": (radius - surface.radius) * 1e3,
             "center_error_mm": float(np.linalg.norm(center - surface.center) * 1e3),
-            "form_error_mm": float(np.ptp(residual) * 1e3),
+            "form_error_mm": float(high - low) * 1e3,
             "size_error_mm": 2.0 * (radius - surface.radius) * 1e3,
-            "residual_rms_mm": float(np.sqrt(np.mean(residual**2)) * 1e3),
+            "residual_rms_mm": rms * 1e3,
             "noise_mm": noise * 1e3,
         }
     return out

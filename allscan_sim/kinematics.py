@@ -328,8 +328,10 @@ def hold_wrist_at_singularity(q, q_prev, limits: JointLimits = LIMITS) -> np.nda
     Rows where the shifted q6 cannot be put inside the limits are left unchanged.
     """
     q = np.array(q, dtype=float)
-    q_prev = np.broadcast_to(np.asarray(q_prev, dtype=float), q.shape)
     singular = np.abs(np.sin(q[..., 4])) < WRIST_SINGULAR_EPS
+    if not singular.any():
+        return q
+    q_prev = np.broadcast_to(np.asarray(q_prev, dtype=float), q.shape)
     total = q[..., 3] + q[..., 5]
     # q6 = total - q4_prev, moved by whole turns to be nearest its previous value.
     q6 = total - q_prev[..., 3]

@@ -12,11 +12,11 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
-from plyfile import PlyData, PlyElement
 
 from . import kinematics
 from .errors import AllscanError
@@ -43,33 +43,6 @@ def prepare_output_dir(path: Path) -> Path:
     if not os.access(path, os.W_OK | os.X_OK):
         raise AllscanError(f"--out: {path} is not writable")
     return path
-
-
-def write_cloud_ply(path: Path, result: ScanResult) -> None:
-    """Binary little-endian PLY: x y z (double, m, world), nx ny nz, incidence_deg,
-    standoff_error_mm (float) and frame (int) per point."""
-    fields = [
-        ("x", "f8"),
-        ("y", "f8"),
-        ("z", "f8"),
-        ("nx", "f4"),
-        ("ny", "f4"),
-        ("nz", "f4"),
-        ("incidence_deg", "f4"),
-        ("standoff_error_mm", "f4"),
-        ("frame", "i4"),
-    ]
-    vertex = np.empty(len(result.points), dtype=fields)
-    vertex["x"], vertex["y"], vertex["z"] = result.points.T
-    vertex["nx"], vertex["ny"], vertex["nz"] = result.normals.T
-    vertex["incidence_deg"] = np.degrees(result.incidence)
-    vertex["standoff_error_mm"] = result.standoff_error * 1e3
-    vertex["frame"] = result.point_frame
-    PlyData(
-        [PlyElement.describe(vertex, "vertex")],
-        byte_order="<",
-        comments=["allscan_sim point cloud, metres, world frame"],
-    ).write(str(path))
 
 
 def write_joints_csv(path: Path, result: ScanResult) -> None:
@@ -159,18 +132,23 @@ def write_metrics_json(path: Path, document: dict) -> None:
         handle.write("\n")
 
 
-def write_outputs(out_dir: Path, writers: dict[str, Callable[[Path], None]]) -> list[Path]:
-    """Run ``writers`` (file name -> function writing that file) into a temporary directory in
-    ``out_dir``, then move every file into place. Returns the final paths."""
-    out_dir = Path(out_dir)
-    staging = Path(tempfile.mkdtemp(prefix=".allscan-", dir=out_dir))
+def write_outputs(out_dir: Path, writers: dict[str, Callable[[Path], None]], *, staging: Path) -> list[Path]:
+    """Run ``writers`` (file name -> function writing that file) into ``staging`` (a directory on
+    the same file system as ``out_dir``), then move every file into place. Returns the paths."""
+    for name, write in writers.items():
+        write(staging / name)
+    final = []
+    for name in writers:
+        os.replace(staging / name, out_dir / name)
+        final.append(out_dir / name)
+    return final
+
+
+@contextmanager
+def staging_dir(out_dir: Path) -> Iterator[Path]:
+    """A temporary directory inside ``out_dir``, removed on exit whatever happens."""
+    path = Path(tempfile.mkdtemp(prefix=".allscan-", dir=out_dir))
     try:
-        for name, write in writers.items():
-            write(staging / name)
-        final = []
-        for name in writers:
-            os.replace(staging / name, out_dir / name)
-            final.append(out_dir / name)
-        return final
+        yield path
     finally:
-        shutil.rmtree(staging, ignore_errors=True)
+        shutil.rmtree(path, ignore_errors=True)

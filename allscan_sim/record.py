@@ -35,6 +35,7 @@ import trimesh
 from rerun_loader_mjcf import MJCFLogger
 
 from . import coverage, kinematics
+from .cloud import CHUNK, xyz
 from .runner import Run
 from .scanner import REJECT_REASONS
 from .simulate import WAYPOINT_STATUSES
@@ -67,13 +68,14 @@ def colormap(values: np.ndarray, low: float, high: float, anchors: np.ndarray = 
 
 def coverage_history(run: Run) -> tuple[np.ndarray, np.ndarray]:
     """Per target cell the frame at which it became covered (-1: never), and the coverage so
-    far after each frame (F,)."""
+    far after each frame (F,). The cloud is in frame order, so a cell is covered at the frame of
+    its min_points_per_cell-th point."""
     result, target = run.result, run.target
     need = run.scenario.min_points_per_cell
-    cells = target.locate(result.points)
+    cells, frames = run.point_cells, np.asarray(result.cloud["frame"])
     inside = cells >= 0
-    cells, frames = cells[inside], result.point_frame[inside]
-    order = np.lexsort((frames, cells))
+    cells, frames = cells[inside], frames[inside]
+    order = np.argsort(cells, kind="stable")  # stable: frame order within each cell
     cells, frames = cells[order], frames[order]
     first = np.searchsorted(cells, np.arange(len(target)))
     count = np.bincount(cells, minlength=len(target))
@@ -204,16 +206,24 @@ def write_recording(path: Path, run: Run) -> None:
     _log_scanner(rec, run, scanner)
     _log_part(rec, run)
 
-    # The cloud, frame by frame (the 3D view accumulates it up to the time cursor).
-    per_frame = np.bincount(result.point_frame, minlength=count)
-    colors = colormap(result.incidence, 0.0, scanner.max_incidence)
-    rec.send_columns(
-        f"{WORLD}/cloud",
-        indexes=times(frames),
-        columns=rr.Points3D.columns(positions=result.points.astype(np.float32), colors=colors).partition(
-            per_frame
-        ),
-    )
+    # The cloud, frame by frame (the 3D view accumulates it up to the time cursor), sent in
+    # batches of about a million points so that memory stays flat in the cloud's size.
+    per_frame = result.points_per_frame
+    bounds = np.concatenate([[0], np.cumsum(per_frame)])
+    first = 0
+    while first < count:
+        last = int(np.searchsorted(bounds, bounds[first] + CHUNK, side="right")) - 1
+        last = min(max(last, first + 1), count)
+        part = result.cloud[bounds[first] : bounds[last]]
+        rec.send_columns(
+            f"{WORLD}/cloud",
+            indexes=times(frames[first:last]),
+            columns=rr.Points3D.columns(
+                positions=xyz(part).astype(np.float32),
+                colors=colormap(part["incidence_deg"], 0.0, np.degrees(scanner.max_incidence)),
+            ).partition(per_frame[first:last]),
+        )
+        first = last
     rec.log(f"{WORLD}/cloud", rr.Points3D.from_fields(radii=-2.0), static=True)  # 2 UI points
 
     # Time series.
@@ -392,7 +402,7 @@ def _log_part(rec: rr.RecordingStream, run: Run) -> None:
     mesh = part_mesh(run)
     target, tr = run.target, run.result.trajectory
     cell_of_vertex = target.locate(mesh.vertices)
-    counts = coverage.cell_counts(target, run.result.points)
+    counts = coverage.cell_counts(target, run.point_cells)
     density = counts / (target.areas * 1e6)
     covered_final = counts >= run.scenario.min_points_per_cell
     low, high = np.percentile(density[covered_final], [5, 95]) if covered_final.any() else (0.0, 1.0)

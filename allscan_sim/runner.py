@@ -1,18 +1,34 @@
-"""Headless scenario runner: Scenario -> cell, path, simulation, metrics, checks -> output files."""
+"""Headless scenario runner: Scenario -> cell, path, simulation, metrics, checks -> output files.
+
+A run plans the whole trajectory in one process (cheap), then scans its frames either in that
+process or, with ``workers`` > 1, spread in contiguous parts over worker processes
+(``mj_multiRay`` holds the GIL, so parallelism means processes). Every frame's noise is keyed
+by its index and the parts are joined in frame order, so the result does not depend on the
+number of workers.
+"""
 
 from __future__ import annotations
 
 import importlib.metadata
+import multiprocessing
+import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from . import coverage, outputs
 from .cell import Cell
+from .cloud import CloudWriter, open_cloud, write_ply
 from .scenario import Scenario
-from .simulate import ScanResult, assemble, plan_trajectory, scan_frames
+from .simulate import FrameScans, ScanResult, Trajectory, assemble, merge_scans, plan_trajectory, scan_frames
 from .surfaces import MeshSurface, Sphere, TargetCells
+
+HIT_STRIDE = 8  # keep every 8th ray's hit per line and frame for drawing the laser lines
+PARTS_PER_WORKER = 4  # frame parts per worker process: load balance and progress granularity
+CLOUD_FILE = "cloud.bin"
 
 
 @dataclass
@@ -26,6 +42,9 @@ class Run:
     result: ScanResult
     metrics: dict
     checks: list[dict]
+    cloud_path: Path
+    point_cells: np.ndarray  # (P,) target cell of each cloud point, -1 outside the target
+    _workdir: object = field(default=None, repr=False)  # keeps a temporary directory alive
 
     @property
     def passed(self) -> bool:
@@ -42,19 +61,48 @@ class Run:
         }
 
 
-HIT_STRIDE = 8  # keep every 8th ray's hit per frame for drawing the laser lines in the recording
+def _build(scenario: Scenario) -> tuple[Sphere | MeshSurface, Cell]:
+    surface = scenario.surface()
+    scanner = scenario.scanner()
+    return surface, Cell.with_part(
+        surface, standoff=scanner.standoff, camera_offsets=scanner.camera_offsets()
+    )
+
+
+def _scan_part(
+    scenario: Scenario, trajectory: Trajectory, frames: np.ndarray, path: Path, hit_stride: int
+) -> FrameScans:
+    """Worker: build the cell of ``scenario`` and scan ``frames`` into the cloud file ``path``."""
+    _, cell = _build(scenario)
+    writer = CloudWriter(path)
+    try:
+        return scan_frames(cell, trajectory, scenario.scanner(), frames, writer=writer, hit_stride=hit_stride)
+    finally:
+        writer.close()
 
 
 def run_scenario(
-    scenario: Scenario, *, progress: Callable[[int, int], None] | None = None, keep_hits: bool = False
+    scenario: Scenario,
+    *,
+    workdir: Path | None = None,
+    workers: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+    keep_hits: bool = False,
 ) -> Run:
     """Build the cell and path of ``scenario``, simulate the scan, compute metrics and checks.
-    ``progress(done, total)`` is called per frame; ``keep_hits`` keeps laser hits for drawing."""
+
+    The cloud streams to ``workdir/cloud.bin`` (a temporary directory owned by the Run if None).
+    ``workers`` > 1 scans in that many processes. ``progress(done, total)`` reports frames;
+    ``keep_hits`` keeps a sample of laser hits for drawing the laser lines in the recording.
+    """
     start = time.perf_counter()
-    surface = scenario.surface()
+    owner = None
+    if workdir is None:
+        owner = tempfile.TemporaryDirectory(prefix="allscan-")
+        workdir = Path(owner.name)
+    surface, cell = _build(scenario)
     scanner = scenario.scanner()
     target = scenario.target(surface)
-    cell = Cell.with_part(surface, standoff=scanner.standoff, camera_offsets=scanner.camera_offsets())
     waypoints = scenario.waypoints(surface, scanner, target)
     setup = time.perf_counter() - start
     plan, trajectory = plan_trajectory(
@@ -68,30 +116,70 @@ def run_scenario(
         if progress is not None:
             progress(done[0], total)
 
-    scans = scan_frames(
-        cell, trajectory, scanner, range(total), hit_stride=HIT_STRIDE if keep_hits else 0, progress=advance
-    )
-    result = assemble(waypoints, plan, trajectory, scans, {"setup": setup, "ik": ik, **scans.seconds})
+    cloud_path = Path(workdir) / CLOUD_FILE
+    stride = HIT_STRIDE if keep_hits else 0
+    t_scan = time.perf_counter()
+    if workers <= 1 or total < 2 * workers:
+        writer = CloudWriter(cloud_path)
+        try:
+            scans = scan_frames(
+                cell, trajectory, scanner, range(total), writer=writer, hit_stride=stride, progress=advance
+            )
+        finally:
+            writer.close()
+    else:
+        scans = _scan_parallel(
+            scenario, trajectory, cloud_path, workers=workers, hit_stride=stride, progress=advance
+        )
+    wall = {"setup": setup, "ik": ik, **scans.seconds}
+    if workers > 1:
+        wall["scan_elapsed"] = time.perf_counter() - t_scan  # the stage times above are summed over workers
+    result = assemble(waypoints, plan, trajectory, scans, open_cloud(cloud_path), wall)
     t0 = time.perf_counter()
+    point_cells = coverage.locate_cloud(target, result.cloud)
     metrics = coverage.metrics(
-        result,
-        target,
-        surface=surface,
-        min_points_per_cell=scenario.min_points_per_cell,
-        speed=scenario.speed,
-        noise=scanner.noise,
-        wall_time=time.perf_counter() - start,
+        result, target, point_cells, surface=surface, min_points_per_cell=scenario.min_points_per_cell,
+        speed=scenario.speed, noise=scanner.noise, wall_time=time.perf_counter() - start,
         point_label=scenario.describe_points(surface),
-    )
+    )  # fmt: skip
     metrics["wall_time_s"]["metrics"] = time.perf_counter() - t0
-    return Run(scenario, surface, target, cell, result, metrics, scenario.checks().evaluate(metrics))
+    checks = scenario.checks().evaluate(metrics)
+    return Run(scenario, surface, target, cell, result, metrics, checks, cloud_path, point_cells, owner)
 
 
-def write_run(run: Run, out_dir: Path, *, recording: bool = True) -> list[Path]:
-    """Write cloud.ply, joints.csv, waypoints.csv, metrics.json (and scan.rrd) into ``out_dir``."""
+def _scan_parallel(
+    scenario: Scenario, trajectory: Trajectory, cloud_path: Path, *, workers: int, hit_stride: int, progress
+) -> FrameScans:
+    """Scan the frames in contiguous parts on ``workers`` processes; join them in frame order."""
+    parts = np.array_split(np.arange(len(trajectory.q)), workers * PARTS_PER_WORKER)
+    parts = [p for p in parts if len(p)]
+    paths = [cloud_path.with_name(f"{cloud_path.stem}.part{k}") for k in range(len(parts))]
+    context = multiprocessing.get_context("spawn")  # no forked copies of threads or open files
+    results = []
+    with context.Pool(workers) as pool:  # leaving the block (also on an interrupt) terminates it
+        pending = [
+            pool.apply_async(_scan_part, (scenario, trajectory, frames, path, hit_stride))
+            for frames, path in zip(parts, paths, strict=True)
+        ]
+        for frames, job in zip(parts, pending, strict=True):
+            results.append(job.get())
+            progress(len(frames))
+    writer = CloudWriter(cloud_path)
+    try:
+        for path in paths:
+            writer.append_file(path)
+            path.unlink()
+    finally:
+        writer.close()
+    return merge_scans(results)
+
+
+def write_run(run: Run, out_dir: Path, *, staging: Path, recording: bool = True) -> list[Path]:
+    """Write cloud.ply, joints.csv, waypoints.csv, metrics.json (and scan.rrd) into ``out_dir``
+    via ``staging`` (see ``outputs.write_outputs``)."""
     t0 = time.perf_counter()
     writers = {
-        outputs.CLOUD: lambda p: outputs.write_cloud_ply(p, run.result),
+        outputs.CLOUD: lambda p: write_ply(p, run.cloud_path, len(run.result.cloud)),
         outputs.JOINTS: lambda p: outputs.write_joints_csv(p, run.result),
         outputs.WAYPOINTS: lambda p: outputs.write_waypoints_csv(p, run.result),
     }
@@ -106,4 +194,4 @@ def write_run(run: Run, out_dir: Path, *, recording: bool = True) -> list[Path]:
         outputs.write_metrics_json(path, document)
 
     writers[outputs.METRICS] = write_metrics
-    return outputs.write_outputs(out_dir, writers)
+    return outputs.write_outputs(out_dir, writers, staging=staging)

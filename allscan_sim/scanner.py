@@ -6,8 +6,8 @@ incidence angle within the limit, and (4) is seen by the required camera(s): a w
 the camera centre reaches it unobstructed (``mj_multiRay`` again). Every rejected ray is counted
 under the first reason it fails. Range noise is Gaussian along the laser ray, sigma growing with
 incidence as ``noise / cos(incidence)`` and truncated at 4 sigma (the scanner drops outliers),
-drawn from a generator seeded by (seed, frame index) so a frame's noise does not depend on which
-frames ran before it.
+drawn from a counter-based generator keyed by (seed, frame index), so a frame's noise does not
+depend on which frames ran before it.
 """
 
 from __future__ import annotations
@@ -94,6 +94,25 @@ class LaserLineScanner:
 NOISE_TRUNCATION = 4.0  # range noise beyond 4 sigma counts as an outlier the scanner rejects
 
 
+class FrameNoise:
+    """Noise generators per frame: counter-based (Philox keyed by the seed, the frame index in
+    the counter's second word), so each frame draws from its own stream of 2^64 blocks, whatever
+    frames ran before it and in which process. Re-keying one generator per frame costs ~5 µs,
+    constructing a new one ~30 µs."""
+
+    def __init__(self, seed: int):
+        self._bits = np.random.Philox(key=seed)
+        self._state = self._bits.state
+        self.generator = np.random.Generator(self._bits)
+
+    def __call__(self, frame_index: int) -> np.random.Generator:
+        state = self._state
+        state["state"]["counter"] = np.array([0, frame_index, 0, 0], dtype=np.uint64)
+        state["buffer_pos"], state["has_uint32"] = 4, 0
+        self._bits.state = state
+        return self.generator
+
+
 def truncated_normal(rng: np.random.Generator, n: int, bound: float = NOISE_TRUNCATION) -> np.ndarray:
     """n standard normal samples conditioned on |x| <= bound (rejection sampling)."""
     x = rng.standard_normal(n)
@@ -130,8 +149,13 @@ class RayCaster:
         # Rays see the floor, the part and the robot's collision geoms, never the visual copies.
         self.geomgroup = np.zeros(6, dtype=np.uint8)
         self.geomgroup[[cellmod.GROUP_FLOOR, cellmod.GROUP_PART, cellmod.GROUP_COLLISION]] = 1
-        self.part_geoms = np.flatnonzero(cell.model.geom_group == cellmod.GROUP_PART)
+        # is_part[geomid] for geomid in -1..ngeom-1 (index -1 is the extra last entry: a miss).
+        self.is_part = np.append(cell.model.geom_group == cellmod.GROUP_PART, False)
+        self.scanner_site = cell.model.site("scanner").id
         self.rays_cast = 0  # laser and witness rays cast so far
+        self.noise = FrameNoise(spec.seed)
+        self.cameras = spec.camera_offsets()
+        self.cos_max_incidence = np.cos(spec.max_incidence)
 
     def cast(self, origin: np.ndarray, directions: np.ndarray, *, cutoff: float = mujoco.mjMAXVAL):
         """``mj_multiRay`` from ``origin`` (3,) along unit ``directions`` (n, 3), scanner excluded.
@@ -165,44 +189,46 @@ class RayCaster:
     def scan(self, frame_index: int) -> ScanFrame:
         """Scan at the cell's current kinematics (call ``cell.set_joints`` first)."""
         spec = self.spec
-        scanner = self.cell.site_pose("scanner")
-        rot, origin = scanner[:3, :3], scanner[:3, 3]
+        data = self.cell.data
+        rot = data.site_xmat[self.scanner_site].reshape(3, 3)
+        origin = data.site_xpos[self.scanner_site].copy()
         directions = self.fan @ rot.T
         dist, geomid, normal = (a.copy() for a in self.cast(origin, directions))
-        rays = len(directions)
-        reason = np.full(rays, -1)  # index into REJECT_REASONS, -1 = accepted
-
-        def reject(mask: np.ndarray, code: int) -> None:
-            reason[(reason < 0) & mask] = code
-
-        reject(geomid < 0, 0)
-        reject(~np.isin(geomid, self.part_geoms), 1)
-        hits = origin + np.where(dist[:, None] >= 0, dist[:, None], np.nan) * directions
-        depth = dist * (directions @ rot[:, 2])  # along the scanner axis
-        standoff_error = depth - spec.standoff
-        reject((depth < spec.depth_of_field[0]) | (depth > spec.depth_of_field[1]), 2)
-        cos_incidence = -np.sum(directions * normal, axis=-1)
-        incidence = np.arccos(np.clip(cos_incidence, -1.0, 1.0))
-        reject(incidence > spec.max_incidence, 3)
-
+        depth = dist * self.fan[:, 2]  # along the scanner axis
+        cos_incidence = -np.einsum("ij,ij->i", directions, normal)
+        near, far = spec.depth_of_field
+        # The first failing test names the reason (index into REJECT_REASONS); -1 = accepted.
+        reason = np.select(
+            [
+                geomid < 0,
+                ~self.is_part[geomid],
+                (depth < near) | (depth > far),
+                cos_incidence < self.cos_max_incidence,
+            ],
+            [0, 1, 2, 3],
+            -1,
+        )
+        hits = origin + np.where(dist >= 0, dist, np.nan)[:, None] * directions
         candidates = np.flatnonzero(reason < 0)
         if len(candidates):
-            seen = np.zeros((len(CAMERA_SITES), len(candidates)), dtype=bool)
-            for k, camera in enumerate(origin + spec.camera_offsets() @ rot.T):
-                seen[k] = self._visible_from(camera, hits[candidates], normal[candidates])
-            visible = seen.all(axis=0) if spec.cameras_required == "both" else seen.any(axis=0)
+            seen = [
+                self._visible_from(c, hits[candidates], normal[candidates])
+                for c in origin + self.cameras @ rot.T
+            ]
+            visible = np.logical_and(*seen) if spec.cameras_required == "both" else np.logical_or(*seen)
             reason[candidates[~visible]] = 4
 
         accepted = reason < 0
-        sigma = spec.noise / np.maximum(cos_incidence[accepted], 1e-6)
-        noise = truncated_normal(np.random.default_rng([spec.seed, frame_index]), int(accepted.sum())) * sigma
-        measured = hits[accepted] + noise[:, None] * directions[accepted]
+        cos_accepted = cos_incidence[accepted]
+        noise = truncated_normal(self.noise(frame_index), len(cos_accepted)) * (
+            spec.noise / np.maximum(cos_accepted, 1e-6)
+        )
         counts = np.bincount(reason[~accepted], minlength=len(REJECT_REASONS))
         return ScanFrame(
-            points=measured,
+            points=hits[accepted] + noise[:, None] * directions[accepted],
             normals=normal[accepted],
-            incidence=incidence[accepted],
-            standoff_error=standoff_error[accepted],
+            incidence=np.arccos(np.minimum(cos_accepted, 1.0)),
+            standoff_error=depth[accepted] - spec.standoff,
             rejected=dict(zip(REJECT_REASONS, counts.tolist(), strict=True)),
             hits=hits,
             accepted=accepted,
@@ -212,10 +238,10 @@ class RayCaster:
         """True where a witness ray from ``camera`` reaches ``points`` (n, 3) unobstructed and the
         camera is on the front side of the surface."""
         offset = points - camera
-        distance = np.linalg.norm(offset, axis=-1)
+        distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
         directions = offset / distance[:, None]
         dist, _, _ = self.cast(camera, directions)
         tolerance = 1e-6 + 1e-6 * distance
         unobstructed = (dist < 0) | (dist >= distance - tolerance)
-        front = np.sum(normals * directions, axis=-1) < 0
+        front = np.einsum("ij,ij->i", normals, directions) < 0
         return unobstructed & front

@@ -9,7 +9,8 @@ Pipeline (all arrays, SI):
    (point and normal on the surface, tilt as a rotation vector in the local frame).
 3. ``solve_frames``: batched IK of all frames, then nearest-solution continuity from the start
    pose; link moves between runs are joint-interpolated at the joint speed limits.
-4. ``simulate``: collisions (MuJoCo contacts) and the scanner's rays at every frame.
+4. ``scan_frames``: collisions (MuJoCo contacts) and the scanner's rays at every frame; the
+   points stream to a cloud file. ``runner`` spreads frames over processes when asked.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np
 
 from . import kinematics
 from .cell import Cell
+from .cloud import CloudWriter, records
 from .kinematics import LIMITS, JointLimits
 from .paths import Orientations, Waypoints, tool_poses
 from .scanner import REJECT_REASONS, LaserLineScanner, RayCaster
@@ -66,22 +68,34 @@ class WaypointPlan:
 def plan_waypoints(
     waypoints: Waypoints, orientations: Orientations, *, standoff: float, limits: JointLimits = LIMITS
 ) -> WaypointPlan:
-    """Choose each waypoint's tool orientation: smallest feasible tilt, then continuity."""
+    """Choose each waypoint's tool orientation: smallest feasible tilt, then continuity.
+
+    The untilted candidates are tried for every waypoint first; only waypoints none of them
+    reaches go through the whole tilt search."""
     n, k = len(waypoints), len(orientations)
     exists = np.zeros((n, k), dtype=bool)
     feasible = np.zeros((n, k), dtype=bool)
-    chunk = max(1, 20000 // k)
-    for start in range(0, n, chunk):
-        sl = slice(start, start + chunk)
-        poses = tool_poses(
-            waypoints.points[sl, None],
-            waypoints.normals[sl, None],
-            waypoints.travel[sl, None],
-            orientations.tilt,
-            orientations.tilt_direction,
-            orientations.roll,
-        )
-        exists[sl], feasible[sl] = _feasible(kinematics.ik(poses, "beam", standoff=standoff), limits)
+
+    def evaluate(rows: np.ndarray, columns: np.ndarray) -> None:
+        chunk = max(1, 20000 // len(columns))
+        for start in range(0, len(rows), chunk):
+            r = rows[start : start + chunk]
+            poses = tool_poses(
+                waypoints.points[r, None],
+                waypoints.normals[r, None],
+                waypoints.travel[r, None],
+                orientations.tilt[columns],
+                orientations.tilt_direction[columns],
+                orientations.roll[columns],
+            )
+            found, fits = _feasible(kinematics.ik(poses, "beam", standoff=standoff), limits)
+            exists[np.ix_(r, columns)], feasible[np.ix_(r, columns)] = found, fits
+
+    untilted = np.flatnonzero(orientations.tilt == 0)
+    evaluate(np.arange(n), untilted)
+    hard = np.flatnonzero(~feasible[:, untilted].any(axis=1))
+    if len(hard):
+        evaluate(hard, np.flatnonzero(orientations.tilt > 0))
 
     tilt = np.where(feasible, orientations.tilt, np.inf)
     best_tilt = tilt.min(axis=1)
@@ -206,11 +220,17 @@ def solve_frames(
         candidates, valid = kinematics.solutions_within_limits(
             kinematics.ik(frames.poses[sl], "beam", standoff=standoff), limits
         )
+        # kinematics.nearest_candidate, unrolled for speed: joint-time distance to the last solution.
+        scaled = np.where(valid[..., None], candidates, 0.0) / limits.speed  # NaN-free: argmin skips no NaN
+        penalty = np.where(valid, 0.0, np.inf)
+        reachable = valid.any(axis=1)
         for i in range(len(candidates)):  # continuity: each frame follows the previous solution
-            best = kinematics.nearest_candidate(candidates[i], valid[i], q_prev, limits)
-            if best >= 0:
-                q_prev = kinematics.hold_wrist_at_singularity(candidates[i, best], q_prev, limits)
-                chosen[start + i] = q_prev
+            if not reachable[i]:
+                continue
+            delta = scaled[i] - q_prev / limits.speed
+            best = int(np.argmin(np.einsum("ij,ij->i", delta, delta) + penalty[i]))
+            q_prev = kinematics.hold_wrist_at_singularity(candidates[i, best], q_prev, limits)
+            chosen[start + i] = q_prev
 
     # Assemble: links (joint-interpolated, laser off) before each run's first reachable frame.
     pieces: list[tuple] = []  # (q, time, slowdown, scanning, run, waypoint, beam)
@@ -294,17 +314,14 @@ def _link(q_from: np.ndarray, q_to: np.ndarray, frame_rate: float, limits: Joint
 
 @dataclass
 class FrameScans:
-    """What scanning a set of frames produced. Points are in frame order, so scans of disjoint
-    frame sets merge (``merge_scans``) into exactly what one pass over all of them gives."""
+    """What scanning a set of frames produced, per simulated frame (K,); the points themselves
+    went to a cloud file (``cloud.CloudWriter``). Scans of disjoint frame sets merge
+    (``merge_scans``) into exactly what one pass over all of them gives."""
 
     frames: np.ndarray  # (K,) trajectory frame indices that were simulated (reachable)
     collision: np.ndarray  # (K,) bool: a penetrating contact at that frame
     collisions: list[tuple[int, str, str, float]]  # (frame, body, body, penetration m)
-    points: np.ndarray  # (P, 3) accepted points, world, m
-    normals: np.ndarray  # (P, 3)
-    incidence: np.ndarray  # (P,) rad
-    standoff_error: np.ndarray  # (P,) m
-    point_frame: np.ndarray  # (P,) trajectory frame of each point
+    accepted: np.ndarray  # (K,) points accepted per frame
     rejected: np.ndarray  # (K, len(REJECT_REASONS)) rejected rays per frame and reason
     rays_cast: int
     hits: dict[int, np.ndarray]  # frame -> (lines, k, 3) float32 true hits, every hit_stride-th ray
@@ -315,20 +332,22 @@ def scan_frames(
     cell: Cell,
     trajectory: Trajectory,
     scanner: LaserLineScanner,
-    frames: np.ndarray,
+    frames,
     *,
+    writer: CloudWriter,
     hit_stride: int = 0,
     progress: Callable[[int], None] | None = None,
 ) -> FrameScans:
-    """Collision check every reachable frame of ``frames`` and scan those that scan (and do not
-    collide). ``hit_stride`` > 0 keeps every hit_stride-th ray hit for drawing the laser lines.
-    ``progress(1)`` is called per frame done."""
+    """Collision check every reachable frame of ``frames`` (ascending) and scan those that scan
+    (and do not collide), appending their points to ``writer``. ``hit_stride`` > 0 keeps every
+    hit_stride-th ray hit per line for drawing the laser lines; ``progress(1)`` per frame."""
     caster = RayCaster(cell, scanner)
     frames = np.asarray([f for f in frames if trajectory.reachable[f]], dtype=int)
     collision = np.zeros(len(frames), dtype=bool)
+    accepted = np.zeros(len(frames), dtype=np.int64)
     rejected = np.zeros((len(frames), len(REJECT_REASONS)), dtype=np.int64)
     collisions: list[tuple[int, str, str, float]] = []
-    scans, hits = [], {}
+    hits = {}
     t_kin = t_ray = 0.0
     for k, f in enumerate(frames):
         t1 = time.perf_counter()
@@ -341,7 +360,8 @@ def scan_frames(
             collisions.extend((int(f), *c) for c in found)
         elif trajectory.scanning[f]:
             frame = caster.scan(int(f))
-            scans.append((frame, f))
+            writer.append(records(frame.points, frame.normals, frame.incidence, frame.standoff_error, int(f)))
+            accepted[k] = len(frame.points)
             rejected[k] = [frame.rejected[r] for r in REJECT_REASONS]
             if hit_stride:
                 per_line = frame.hits.reshape(scanner.lines, scanner.points_per_line, 3)
@@ -349,31 +369,12 @@ def scan_frames(
         t_ray += time.perf_counter() - t2
         if progress is not None:
             progress(1)
-
-    def gather(attr: str, width: int) -> np.ndarray:
-        parts = [getattr(fr, attr) for fr, _ in scans]
-        return np.concatenate(parts) if parts else np.zeros((0, width) if width else 0)
-
-    point_frame = [np.full(len(fr.points), f) for fr, f in scans]
-    return FrameScans(
-        frames=frames,
-        collision=collision,
-        collisions=collisions,
-        points=gather("points", 3),
-        normals=gather("normals", 3),
-        incidence=gather("incidence", 0),
-        standoff_error=gather("standoff_error", 0),
-        point_frame=np.concatenate(point_frame) if point_frame else np.zeros(0, dtype=int),
-        rejected=rejected,
-        rays_cast=caster.rays_cast,
-        hits=hits,
-        seconds={"kinematics_collision": t_kin, "rays": t_ray},
-    )
+    seconds = {"kinematics_collision": t_kin, "rays": t_ray}
+    return FrameScans(frames, collision, collisions, accepted, rejected, caster.rays_cast, hits, seconds)
 
 
 def merge_scans(parts: list[FrameScans]) -> FrameScans:
-    """Concatenate scans of disjoint frame sets, in frame order."""
-    parts = sorted(parts, key=lambda p: p.frames[0] if len(p.frames) else -1)
+    """Concatenate scans of disjoint, ascending frame ranges given in frame order."""
 
     def cat(attr: str) -> np.ndarray:
         return np.concatenate([getattr(p, attr) for p in parts])
@@ -381,50 +382,29 @@ def merge_scans(parts: list[FrameScans]) -> FrameScans:
     return FrameScans(
         frames=cat("frames"),
         collision=cat("collision"),
-        collisions=sorted(c for p in parts for c in p.collisions),
-        points=cat("points"),
-        normals=cat("normals"),
-        incidence=cat("incidence"),
-        standoff_error=cat("standoff_error"),
-        point_frame=cat("point_frame"),
+        collisions=[c for p in parts for c in p.collisions],
+        accepted=cat("accepted"),
         rejected=cat("rejected"),
         rays_cast=sum(p.rays_cast for p in parts),
         hits={f: h for p in parts for f, h in p.hits.items()},
-        seconds={k: sum(p.seconds.get(k, 0.0) for p in parts) for k in parts[0].seconds} if parts else {},
+        seconds={k: sum(p.seconds[k] for p in parts) for k in parts[0].seconds},
     )
 
 
 @dataclass
 class ScanResult:
-    """Everything a run produced; metrics are derived from it in ``coverage.metrics``."""
+    """Everything a run produced; metrics are derived from it in ``coverage.metrics``.
+
+    ``cloud`` holds the accepted points as records (``cloud.RECORD``: m, deg, mm), memory-mapped
+    from the run's cloud file, in frame order."""
 
     waypoints: Waypoints
     plan: WaypointPlan
     trajectory: Trajectory
     scans: FrameScans
+    cloud: np.ndarray
     waypoint_status: np.ndarray  # (N,) index into WAYPOINT_STATUSES
     wall_time: dict[str, float] = field(default_factory=dict)  # stage -> s
-
-    # The cloud and the per-frame results, indexed like the trajectory.
-    @property
-    def points(self) -> np.ndarray:
-        return self.scans.points
-
-    @property
-    def normals(self) -> np.ndarray:
-        return self.scans.normals
-
-    @property
-    def incidence(self) -> np.ndarray:
-        return self.scans.incidence
-
-    @property
-    def standoff_error(self) -> np.ndarray:
-        return self.scans.standoff_error
-
-    @property
-    def point_frame(self) -> np.ndarray:
-        return self.scans.point_frame
 
     @property
     def rays_cast(self) -> int:
@@ -434,19 +414,25 @@ class ScanResult:
     def collisions(self) -> list[tuple[int, str, str, float]]:
         return self.scans.collisions
 
+    def _per_frame(self, values: np.ndarray) -> np.ndarray:
+        out = np.zeros((len(self.trajectory.q), *values.shape[1:]), dtype=values.dtype)
+        out[self.scans.frames] = values
+        return out
+
     @property
     def collision_frames(self) -> np.ndarray:
         """(F,) bool over the trajectory."""
-        out = np.zeros(len(self.trajectory.q), dtype=bool)
-        out[self.scans.frames[self.scans.collision]] = True
-        return out
+        return self._per_frame(self.scans.collision)
+
+    @property
+    def points_per_frame(self) -> np.ndarray:
+        """(F,) accepted points per trajectory frame."""
+        return self._per_frame(self.scans.accepted)
 
     @property
     def frame_rejected(self) -> np.ndarray:
         """(F, len(REJECT_REASONS)) rejected rays per trajectory frame."""
-        out = np.zeros((len(self.trajectory.q), len(REJECT_REASONS)), dtype=np.int64)
-        out[self.scans.frames] = self.scans.rejected
-        return out
+        return self._per_frame(self.scans.rejected)
 
     @property
     def rejected(self) -> dict[str, int]:
@@ -462,6 +448,8 @@ def contacts(cell: Cell) -> list[tuple[str, str, float]]:
     """Penetrating contacts at the cell's current kinematics: (body, body, depth m)."""
     m, d = cell.model, cell.data
     mujoco.mj_collision(m, d)
+    if d.ncon == 0:  # the usual case; reading d.contact costs more than the collision check
+        return []
     out = []
     for c in d.contact[: d.ncon]:
         if c.dist < 0:
@@ -485,38 +473,17 @@ def plan_trajectory(
     return plan, trajectory
 
 
-def simulate(
-    cell: Cell,
-    surface: Sphere | MeshSurface,
-    waypoints: Waypoints,
-    scanner: LaserLineScanner,
-    *,
-    speed: float,
-    max_tilt: float,
-    hit_stride: int = 0,
-    progress: Callable[[int], None] | None = None,
-) -> ScanResult:
-    """Plan, drive and scan the whole path in ``cell`` (one process)."""
-    t0 = time.perf_counter()
-    plan, trajectory = plan_trajectory(surface, waypoints, scanner, speed=speed, max_tilt=max_tilt)
-    ik_time = time.perf_counter() - t0
-    scans = scan_frames(
-        cell, trajectory, scanner, np.arange(len(trajectory.q)), hit_stride=hit_stride, progress=progress
-    )
-    return assemble(waypoints, plan, trajectory, scans, {"ik": ik_time, **scans.seconds})
-
-
 def assemble(
     waypoints: Waypoints,
     plan: WaypointPlan,
     trajectory: Trajectory,
     scans: FrameScans,
+    cloud: np.ndarray,
     wall: dict[str, float],
 ) -> ScanResult:
     """The ScanResult of a plan and its frames' scans; waypoints with a colliding frame get
     status 'collision'."""
     status = plan.status.copy()
-    colliding = scans.frames[scans.collision]
-    hit_wp = trajectory.waypoint[colliding]
+    hit_wp = trajectory.waypoint[scans.frames[scans.collision]]
     status[np.unique(hit_wp[hit_wp >= 0])] = WAYPOINT_STATUSES.index("collision")
-    return ScanResult(waypoints, plan, trajectory, scans, status, wall)
+    return ScanResult(waypoints, plan, trajectory, scans, cloud, status, wall)

@@ -110,57 +110,57 @@ def table(measured: list[tuple[str, str, float]], count: int, *, unit: str) -> s
     return "\n".join(lines) + "\n"
 
 
-def bench_end_to_end(points_per_line: int, repeat: int) -> str:
-    """The default scenario: wall time by stage, real-time factor, and the Rerun recording's
-    size and cost (measured with and without it, best of ``repeat``)."""
+def timed_run(scenario, *, workers: int = 1, recording: bool = True) -> dict:
+    """Run ``scenario`` and write its outputs (as `allscan run` does, imports excluded): wall
+    time by stage, total, and the recording's size."""
     import tempfile
 
+    from allscan_sim.outputs import staging_dir
+    from allscan_sim.record import write_recording
     from allscan_sim.runner import run_scenario, write_run
+
+    with tempfile.TemporaryDirectory() as tmp, staging_dir(Path(tmp)) as staging:
+        start = time.perf_counter()
+        run = run_scenario(scenario, workdir=staging, workers=workers, keep_hits=recording)
+        simulated = time.perf_counter() - start
+        t0 = time.perf_counter()
+        write_run(run, Path(tmp), staging=staging, recording=False)
+        files = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        if recording:
+            write_recording(staging / "scan.rrd", run)
+        rec = time.perf_counter() - t0
+        size = (staging / "scan.rrd").stat().st_size if recording else 0
+    return {**run.metrics["wall_time_s"], "run": simulated, "writing files": files, "recording": rec,
+            "total": time.perf_counter() - start, "rrd_bytes": size, "run_metrics": run.metrics}  # fmt: skip
+
+
+def bench_end_to_end(points_per_line: int, repeat: int) -> str:
+    """The default scenario: wall time by stage, real-time factor, and the Rerun recording's
+    size and cost (best of ``repeat``)."""
     from allscan_sim.scenario import Scenario
 
     scenario = Scenario.load()
     scenario.data["scanner"]["points_per_line"] = points_per_line
-    best: dict[str, float] = {}
-    size = 0
-    for _ in range(repeat):
-        start = time.perf_counter()
-        run = run_scenario(scenario, keep_hits=True)
-        simulated = time.perf_counter() - start
-        with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
-            write_run(run, Path(tmp), recording=False)
-            files = time.perf_counter() - t0
-            from allscan_sim.record import write_recording
-
-            t0 = time.perf_counter()
-            write_recording(Path(tmp) / "scan.rrd", run)
-            recording = time.perf_counter() - t0
-            size = (Path(tmp) / "scan.rrd").stat().st_size
-        stages = {
-            **run.metrics["wall_time_s"],
-            "writing files": files,
-            "recording": recording,
-            "run": simulated,
-        }
-        for key, value in stages.items():
-            best[key] = min(best.get(key, np.inf), value)
-    scan_time = run.metrics["total_time_s"]
-    total_without = best["run"] + best["writing files"]
-    total_with = total_without + best["recording"]
-    rows = [
-        f"| {k} | {best[k]:.3f} |"
-        for k in ("setup", "ik", "kinematics_collision", "rays", "metrics", "writing files", "recording")
-    ]
+    runs = [timed_run(scenario) for _ in range(repeat)]
+    best = {k: min(r[k] for r in runs) for k in runs[0] if k != "run_metrics"}
+    m = runs[0]["run_metrics"]
+    scan_time = m["total_time_s"]
+    without = best["total"] - best["recording"]
+    stages = ("setup", "ik", "kinematics_collision", "rays", "metrics", "writing files", "recording", "total")
+    rows = [f"| {k} | {best[k]:.3f} |" for k in stages]
     return (
         f"## End to end: the default scenario ({points_per_line} points per line, "
-        f"{run.metrics['frames']} frames, {run.metrics['points']:,} points)\n\n"
+        f"{m['frames']} frames, {m['points']:,} points)\n\n"
+        "Wall time of `run_scenario` + `write_run` (what `allscan run` does after its imports), "
+        f"best of {repeat}.\n\n"
         "| stage | wall time (s) |\n|---|---|\n" + "\n".join(rows) + "\n\n"
         f"- Simulated scan and travel time: {scan_time:.1f} s.\n"
-        f"- Real-time factor (scan time ÷ wall time): {scan_time / total_without:.1f} without the recording, "
-        f"{scan_time / total_with:.1f} with it.\n"
-        f"- Recording `scan.rrd`: {size / 1e6:.1f} MB, writing it adds {best['recording']:.2f} s = "
-        f"{100 * best['recording'] / total_without:.0f} % to the run's wall time without it "
-        f"({total_without:.2f} s).\n"
+        f"- Real-time factor (scan time ÷ wall time): **{scan_time / best['total']:.1f} with the "
+        f"recording**, {scan_time / without:.1f} without it (target ≥ 20 with it).\n"
+        f"- Recording `scan.rrd`: **{best['rrd_bytes'] / 1e6:.1f} MB** (target < 50 MB); writing it adds "
+        f"{best['recording']:.2f} s = **{100 * best['recording'] / without:.0f} %** to the run's wall time "
+        f"without it (target ≤ 50 %).\n"
     )
 
 

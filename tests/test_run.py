@@ -15,6 +15,7 @@ import trimesh
 from plyfile import PlyData
 
 from allscan_sim import coverage
+from allscan_sim.cloud import records
 from allscan_sim.runner import run_scenario
 from allscan_sim.scenario import Scenario, parse
 from allscan_sim.surfaces import Sphere
@@ -53,6 +54,9 @@ def test_default_scenario_passes_its_checks(default_run):
     assert m["coverage"] >= 0.95
     assert m["collisions"]["frames"] == 0
     assert m["waypoints"]["unreachable"] == 0
+    assert m["unreachable_frames"] == 0 and m["configuration_changes"] == []  # one smooth branch
+    assert m["points"] == m["scan_frames"] * 400  # every ray of every frame hits the sphere's cap
+    assert max(m["joint_speed"]["max_fraction_of_limit"]) <= 1.0 + 1e-9
     assert doc["scenario"]["target"]["beta_max_deg"] >= 45.0
     assert {c["name"] for c in doc["checks"]} == {
         "min_coverage",
@@ -99,7 +103,7 @@ def test_sphere_fit_recovers_radius_and_centre(default_run):
     assert fit["form_error_mm"] <= 8.0 * noise * 1.05
     assert fit["residual_rms_mm"] == pytest.approx(noise, rel=0.1)
     cloud = read_cloud(out / "cloud.ply")
-    center, radius = coverage.fit_sphere(np.c_[cloud["x"], cloud["y"], cloud["z"]])
+    center, radius = coverage.fit_sphere(cloud)  # the PLY's vertices are the cloud's records
     assert radius * 1e3 == pytest.approx(fit["radius_mm"], abs=1e-6)
     np.testing.assert_allclose(center, Scenario.load().surface().center, atol=5e-6)
 
@@ -252,7 +256,8 @@ def test_coverage_counts_cells_by_area():
     target = sphere.target_cells(0.2, beta_max=np.radians(90))
     assert target.area == pytest.approx(2 * np.pi)
     points = np.repeat(target.centers[:10], 3, axis=0)
-    counts = coverage.cell_counts(target, points)
+    cloud = records(points, points, np.zeros(len(points)), np.zeros(len(points)), 0)
+    counts = coverage.cell_counts(target, coverage.locate_cloud(target, cloud))
     assert coverage.coverage_fraction(target, counts, 3) == pytest.approx(10 / len(target))
     assert coverage.coverage_fraction(target, counts, 4) == 0.0
 

@@ -1,0 +1,95 @@
+"""The point cloud on disk: fixed-size records streamed to a file while scanning, read back as
+a memory map, and turned into ``cloud.ply`` by prefixing a PLY header.
+
+A scan never holds its cloud in Python objects or in one big in-memory array: each frame's
+points are appended as records, and everything that needs the cloud afterwards (metrics, the
+recording, the PLY file) reads the memory map, in chunks where it must touch every point.
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+# One record per accepted point: the vertex layout of cloud.ply (binary little endian).
+RECORD = np.dtype(
+    [
+        ("x", "<f8"), ("y", "<f8"), ("z", "<f8"),  # m, world frame
+        ("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4"),  # surface normal at the true hit
+        ("incidence_deg", "<f4"),  # laser ray vs normal
+        ("standoff_error_mm", "<f4"),  # depth along the scanner axis minus the stand-off
+        ("frame", "<i4"),  # trajectory frame index
+    ]
+)  # fmt: skip
+PLY_TYPES = {"<f8": "double", "<f4": "float", "<i4": "int"}
+CHUNK = 1 << 20  # records per chunk when a pass must touch every point
+
+
+class CloudWriter:
+    """Appends records to ``path`` (raw, no header)."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self._file = open(self.path, "wb")  # closed in close()
+        self.count = 0
+
+    def append(self, records: np.ndarray) -> None:
+        self._file.write(np.ascontiguousarray(records, dtype=RECORD).tobytes())
+        self.count += len(records)
+
+    def append_file(self, path: Path) -> None:
+        """Append another raw record file (a worker's part)."""
+        with open(path, "rb") as part:
+            shutil.copyfileobj(part, self._file, 1 << 22)
+        self.count += Path(path).stat().st_size // RECORD.itemsize
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def records(points, normals, incidence, standoff_error, frame: int) -> np.ndarray:
+    """Records of one frame's points (SI inputs: m, rad, m)."""
+    out = np.empty(len(points), dtype=RECORD)
+    out["x"], out["y"], out["z"] = points.T
+    out["nx"], out["ny"], out["nz"] = normals.T
+    out["incidence_deg"] = np.degrees(incidence)
+    out["standoff_error_mm"] = standoff_error * 1e3
+    out["frame"] = frame
+    return out
+
+
+def open_cloud(path: Path) -> np.ndarray:
+    """The records of a raw cloud file, memory-mapped read-only (empty array if none)."""
+    path = Path(path)
+    if path.stat().st_size == 0:
+        return np.zeros(0, dtype=RECORD)
+    return np.memmap(path, dtype=RECORD, mode="r")
+
+
+def chunks(cloud: np.ndarray, size: int = CHUNK) -> Iterator[np.ndarray]:
+    """Consecutive slices of at most ``size`` records."""
+    for start in range(0, len(cloud), size):
+        yield cloud[start : start + size]
+
+
+def xyz(cloud: np.ndarray) -> np.ndarray:
+    """Positions (N, 3) float64 of records (a copy; use on chunks for large clouds)."""
+    return np.stack([cloud["x"], cloud["y"], cloud["z"]], axis=-1)
+
+
+def write_ply(path: Path, cloud_path: Path, count: int) -> None:
+    """cloud.ply: a binary little-endian PLY header followed by the raw records."""
+    header = [
+        "ply",
+        "format binary_little_endian 1.0",
+        "comment allscan_sim point cloud, metres, world frame",
+    ]
+    header.append(f"element vertex {count}")
+    header += [f"property {PLY_TYPES[RECORD.fields[name][0].str]} {name}" for name in RECORD.names]
+    header.append("end_header")
+    with open(path, "wb") as out, open(cloud_path, "rb") as body:
+        out.write(("\n".join(header) + "\n").encode("ascii"))
+        shutil.copyfileobj(body, out, 1 << 22)
