@@ -99,7 +99,9 @@ class Cell:
         spec = load_scene_spec()
         set_part(spec, part)
         set_scanner_sites(spec, standoff=standoff, camera_offsets=camera_offsets)
-        return cls.from_spec(spec)
+        cell = cls.from_spec(spec)
+        cell.part_surface = part
+        return cell
 
     @classmethod
     def default(cls) -> Cell:
@@ -107,6 +109,7 @@ class Cell:
         return cls.from_spec(load_scene_spec())
 
     def __post_init__(self) -> None:
+        self.part_surface: Sphere | MeshSurface | None = None  # set by with_part
         self.qpos_adr = np.array([self.model.joint(n).qposadr[0] for n in JOINT_NAMES])
         self.scanner_body = self.model.body(SCANNER_BODY).id
         self.part_body = self.model.body(PART).id

@@ -13,6 +13,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
+from numpy.lib.recfunctions import structured_to_unstructured
 
 # One record per accepted point: the vertex layout of cloud.ply (binary little endian).
 RECORD = np.dtype(
@@ -76,8 +77,8 @@ def chunks(cloud: np.ndarray, size: int = CHUNK) -> Iterator[np.ndarray]:
 
 
 def xyz(cloud: np.ndarray) -> np.ndarray:
-    """Positions (N, 3) float64 of records (a copy; use on chunks for large clouds)."""
-    return np.stack([cloud["x"], cloud["y"], cloud["z"]], axis=-1)
+    """Positions (N, 3) float64 of records: a strided view, no copy."""
+    return structured_to_unstructured(cloud[["x", "y", "z"]], copy=False)
 
 
 def write_ply(path: Path, cloud_path: Path, count: int) -> None:

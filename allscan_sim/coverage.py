@@ -41,33 +41,37 @@ def coverage_fraction(target: TargetCells, counts: np.ndarray, min_points: int) 
 def fit_sphere(cloud: np.ndarray, iterations: int = 10) -> tuple[np.ndarray, float]:
     """Least-squares (geometric) sphere through cloud records: (centre (3,), radius), m.
 
-    Algebraic fit for the start, then Gauss-Newton on the radial residuals |p - c| - r; both
-    accumulate their normal equations chunk by chunk, so memory stays flat in the cloud size.
+    Algebraic fit for the start (|p|² = 2 c.p + r² - |c|²), then Gauss-Newton on the radial
+    residuals |p - c| - r; both accumulate their 4x4 normal equations chunk by chunk, so memory
+    stays flat in the cloud's size.
     """
-
-    def solve(rows) -> np.ndarray:
-        lhs, rhs = np.zeros((4, 4)), np.zeros(4)
-        for a, b in rows:
-            lhs += a.T @ a
-            rhs += a.T @ b
-        return np.linalg.solve(lhs, rhs)
-
-    def algebraic():
-        for part in chunks(cloud):
-            p = xyz(part)
-            yield np.c_[2.0 * p, np.ones(len(p))], np.sum(p**2, axis=1)
-
-    x = solve(algebraic())
+    lhs, rhs = np.zeros((4, 4)), np.zeros(4)
+    for part in chunks(cloud):
+        p = np.ascontiguousarray(xyz(part))  # BLAS wants contiguous rows, the records are strided
+        squared = np.einsum("ij,ij->i", p, p)
+        lhs[:3, :3] += 4.0 * p.T @ p
+        lhs[:3, 3] += 2.0 * p.sum(axis=0)
+        lhs[3, 3] += len(p)
+        rhs[:3] += 2.0 * p.T @ squared
+        rhs[3] += squared.sum()
+    lhs[3, :3] = lhs[:3, 3]
+    x = np.linalg.solve(lhs, rhs)
     center, radius = x[:3], float(np.sqrt(x[3] + x[:3] @ x[:3]))
-
-    def linearised():
-        for part in chunks(cloud):
-            offset = xyz(part) - center
-            distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
-            yield np.c_[-offset / distance[:, None], -np.ones(len(offset))], -(distance - radius)
-
     for _ in range(iterations):
-        step = solve(linearised())
+        # J = [-u, -1] with u the unit offsets, residual d - r: solve J^T J step = -J^T residual.
+        lhs, rhs = np.zeros((4, 4)), np.zeros(4)
+        for part in chunks(cloud):
+            offset = xyz(part) - center  # a new, contiguous array
+            distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
+            u = offset / distance[:, None]
+            residual = distance - radius
+            lhs[:3, :3] += u.T @ u
+            lhs[:3, 3] += u.sum(axis=0)
+            lhs[3, 3] += len(u)
+            rhs[:3] += u.T @ residual
+            rhs[3] += residual.sum()
+        lhs[3, :3] = lhs[:3, 3]
+        step = np.linalg.solve(lhs, rhs)
         center, radius = center + step[:3], radius + float(step[3])
         if np.max(np.abs(step)) < 1e-10:  # 0.1 nm: converged (rounding noise of the sums is ~1e-13)
             break

@@ -19,8 +19,10 @@ import mujoco
 import numpy as np
 
 from . import cell as cellmod
+from . import embree
 from .cell import Cell
 from .errors import ScenarioError
+from .surfaces import MeshSurface
 
 REJECT_REASONS: tuple[str, ...] = ("no_hit", "not_part", "depth_of_field", "incidence", "camera_occluded")
 CAMERA_SITES: tuple[str, ...] = ("camera_left", "camera_right")
@@ -139,7 +141,7 @@ class ScanFrame:
 class RayCaster:
     """Casts one frame's laser fan and witness rays in a cell. Reuses its buffers between frames."""
 
-    def __init__(self, cell: Cell, spec: LaserLineScanner):
+    def __init__(self, cell: Cell, spec: LaserLineScanner, *, use_embree: bool = True):
         self.cell, self.spec = cell, spec
         self.fan = spec.fan_in_scanner()
         rays = len(self.fan)
@@ -147,8 +149,18 @@ class RayCaster:
         self._dist = np.empty(rays)
         self._normal = np.empty((rays, 3))
         # Rays see the floor, the part and the robot's collision geoms, never the visual copies.
+        # A mesh part is handed to Embree when it is available (allscan_sim.embree), so MuJoCo
+        # then casts against the other groups only.
         self.geomgroup = np.zeros(6, dtype=np.uint8)
         self.geomgroup[[cellmod.GROUP_FLOOR, cellmod.GROUP_PART, cellmod.GROUP_COLLISION]] = 1
+        part_geoms = np.flatnonzero(cell.model.geom_group == cellmod.GROUP_PART)
+        self.part_mesh = None
+        surface = cell.part_surface
+        if use_embree and isinstance(surface, MeshSurface) and embree.available() and len(part_geoms) == 1:
+            mesh = surface.mesh
+            self.part_mesh = embree.MeshIntersector(mesh.vertices, mesh.faces, mesh.face_normals)
+            self.part_geom = int(part_geoms[0])
+            self.geomgroup[cellmod.GROUP_PART] = 0
         # is_part[geomid] for geomid in -1..ngeom-1 (index -1 is the extra last entry: a miss).
         self.is_part = np.append(cell.model.geom_group == cellmod.GROUP_PART, False)
         self.scanner_site = cell.model.site("scanner").id
@@ -184,6 +196,14 @@ class RayCaster:
             n,
             cutoff,
         )
+        if self.part_mesh is not None:
+            part_dist, _, part_normal = self.part_mesh.cast(origin, directions)
+            nearer = part_dist < np.where(dist < 0, np.inf, dist)
+            dist[nearer], geomid[nearer], normal[nearer] = (
+                part_dist[nearer],
+                self.part_geom,
+                part_normal[nearer],
+            )
         return dist, geomid, normal
 
     def scan(self, frame_index: int) -> ScanFrame:

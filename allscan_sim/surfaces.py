@@ -122,8 +122,9 @@ class Sphere:
         areas = r2 * width / counts[band] * (edges[band] - edges[band + 1])
 
         def locate(points: np.ndarray) -> np.ndarray:
-            alpha, beta = self.angles(points)
-            u = np.cos(beta)
+            v = np.asarray(points, dtype=float) - self.center
+            alpha = np.mod(np.arctan2(v[:, 1], v[:, 0]), 2.0 * np.pi)
+            u = v[:, 2] / np.sqrt(np.einsum("ij,ij->i", v, v))  # cos(beta)
             b = np.searchsorted(-edges, -u, side="right") - 1  # edges decrease
             a = np.mod(alpha - a0, 2.0 * np.pi)
             inside = (b >= 0) & (b < len(counts)) & (a < width) & (u <= u_top) & (u >= u_bottom)
@@ -162,6 +163,7 @@ class MeshSurface:
         if not loaded.is_watertight:
             raise ScenarioError(f"{key}: {path} is not watertight (closed); a part must be a closed surface")
         mesh = loaded.copy()
+        mesh.fix_normals()  # consistent outward winding: ray normals point out of the part
         mesh.apply_scale(unit_scale)
         mesh.apply_transform(world_from_part)
         return cls(mesh)
@@ -180,14 +182,14 @@ class MeshSurface:
         frame ``part_from_world`` maps to (default world), tested on face centroids) and ``facing``
         (unit (3,), world: face normal within ``facing_max`` of it).
 
-        The mesh is subdivided to edges <= cell_size / 3; the selected area is sampled with
+        The mesh is subdivided to edges <= cell_size / 2; the selected area is sampled with
         N = round(area / cell_size²) seeds (area-weighted, seeded), relaxed by Lloyd iterations,
         and each small selected face goes to its nearest seed: cell area = sum of its faces' areas
         (the areas sum exactly to the region's). A point belongs to the cell of the nearest small
         face (selected or not), so points on unselected faces are outside the region.
         """
         vertices, faces = trimesh.remesh.subdivide_to_size(
-            self.mesh.vertices, self.mesh.faces, max_edge=cell_size / 3
+            self.mesh.vertices, self.mesh.faces, max_edge=cell_size / 2
         )
         fine = trimesh.Trimesh(vertices, faces, process=False)
         face_areas, face_centers, face_normals = fine.area_faces, fine.triangles_center, fine.face_normals
@@ -210,7 +212,7 @@ class MeshSurface:
         rng = np.random.default_rng(seed)
         pick = rng.choice(len(areas_in), size=min(total, len(areas_in)), replace=False, p=areas_in / region)
         seeds = centers_in[pick]
-        for _ in range(8):  # Lloyd relaxation on the area-weighted face centres
+        for _ in range(6):  # Lloyd relaxation on the area-weighted face centres
             owner = cKDTree(seeds).query(centers_in)[1]
             weight = np.bincount(owner, areas_in, minlength=len(seeds))
             live = weight > 0

@@ -1,11 +1,13 @@
-"""Benchmarks: allscan_sim against peers, side by side in one run; writes BENCHMARKS.md tables.
+"""Benchmarks: allscan_sim against peers, side by side in one run; writes BENCHMARKS.md.
 
-    python scripts/bench.py                    # full sizes, prints markdown
-    python scripts/bench.py --out BENCHMARKS.md
-    python scripts/bench.py --quick            # tiny sizes (the smoke test)
+    python scripts/bench.py --out BENCHMARKS.md     # full sizes (about 15 minutes on 2 cores)
+    python scripts/bench.py --quick                 # tiny sizes: the smoke test that keeps it alive
+    python scripts/bench.py --only rays             # one section
 
-Each figure is the best of ``--repeat`` runs (the minimum is the least noisy estimate on a
-shared machine). Ratios compare figures taken in the same process, minutes apart at most.
+Peers: py-opw-kinematics and ikpy (the test extra), trimesh + embreex (a dependency), Open3D
+(the bench extra, `pip install -e ".[bench]"`; needs Debian's libusb-1.0-0). A peer that is not
+installed is reported as such. Each time is the best of ``--repeat`` (the minimum is the least
+noisy estimate on a shared machine); ratios compare figures taken in the same run.
 """
 
 from __future__ import annotations
@@ -13,16 +15,58 @@ from __future__ import annotations
 import argparse
 import datetime
 import importlib.metadata
+import multiprocessing
 import os
 import platform
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 
+import mujoco
 import numpy as np
+import trimesh
 
 from allscan_sim import kinematics
+
+REPO = Path(__file__).resolve().parent.parent
+SPHERE_CENTER, SPHERE_RADIUS = np.array([1.8, 0.0, 0.0]), 0.6358
+
+FINDINGS = """\
+## Profiling findings that shaped the code
+
+Measured with cProfile / line_profiler on the default scenario (numbers from this machine):
+
+- **Reading `MjData.contact` costs more than the collision check.** `contacts()` spent ~200 µs
+  per frame building the contact array view even when there were none; returning early on
+  `d.ncon == 0` cut the kinematics + collision stage from 0.29 s to 0.04 s.
+- **Noise streams:** `np.random.default_rng([seed, frame])` costs ~40 µs (SeedSequence
+  hashing) and a new `Philox(key, counter)` ~30 µs; re-keying one Philox per frame costs ~5 µs
+  and keeps every frame's noise independent of the others (the parallel mode relies on that).
+- **`np.isin` on ray geom ids** cost ~50 µs per frame; a boolean lookup table indexed by geom id
+  costs ~1 µs.
+- **IK continuity:** the nearest-solution choice runs once per frame (it depends on the previous
+  frame); unrolling it into one einsum over the 144 candidates, with NaN branches zeroed and
+  masked (an `argmin` over NaN picks the NaN — that bug was caught by the default scenario's
+  "no unreachable frames" test), cut the stage from 0.30 s to 0.10 s, and trying the untilted
+  poses before the 194-candidate tilt search cut the waypoint planning from 0.16 s to 0.03 s.
+- **MuJoCo mesh rays are slow; Embree is not.** `mj_multiRay` reaches ~0.3 M rays/s on an 82k-face
+  mesh (its BVH) and ~0.15 M on the hub's long revolved slivers, against ~3 M for Embree: mesh
+  parts are therefore cast with Embree (`allscan_sim/embree.py`) and everything else with
+  MuJoCo. The mesh scenario's ray stage went from 7.2 s to 1.1 s.
+- **Clouds never live in Python objects or in one big array:** frames append fixed-size records
+  to a file (`allscan_sim/cloud.py`), read back as a memory map in 1 M-point chunks for the
+  metrics (normal equations of the sphere fit accumulate chunk by chunk), the recording and the
+  PLY (a header in front of the same bytes); peak memory then grows with the target cells, not
+  with the points (see Scaling).
+- **Subdividing a sliver mesh explodes:** the hub's 2 560 faces became 369 k at edges ≤ cell/3;
+  cell/2 halves the target set-up (1.7 s → 0.8 s) at the same cell quality.
+"""
+
+
+# -- helpers ---------------------------------------------------------------------------------
 
 
 def best_time(function: Callable[[], object], repeat: int) -> float:
@@ -56,6 +100,25 @@ def machine() -> str:
     return f"{cpu}, {cores} cores usable, Python {platform.python_version()}, {platform.system()}"
 
 
+def table(measured: list[tuple[str, str, float | None]], count: int, *, unit: str, per: str = "µs") -> str:
+    """Markdown table of time per ``unit``; the ratio is the peer's time over ours in its group."""
+    ours = {group: seconds for group, who, seconds in measured if who.startswith("allscan_sim")}
+    lines = [
+        f"| task | implementation | {unit}s | {per} per {unit} | ours faster by |",
+        "|---|---|---|---|---|",
+    ]
+    for group, who, seconds in measured:
+        if seconds is None:
+            lines.append(f"| {group} | {who} | — | not installed | — |")
+            continue
+        ratio = "—" if who.startswith("allscan_sim") else f"{seconds / ours[group]:.2f}×"
+        lines.append(f"| {group} | {who} | {count} | {seconds / count * 1e6:.3f} | {ratio} |")
+    return "\n".join(lines) + "\n"
+
+
+# -- kinematics ------------------------------------------------------------------------------
+
+
 def opw_robot():
     """py-opw-kinematics (Rust) with this robot's OPW parameters (DESIGN.md), radians."""
     import py_opw_kinematics as opw
@@ -74,8 +137,38 @@ def opw_robot():
     return opw.Robot(model, degrees=False)
 
 
+def ikpy_chain():
+    """The same arm as an ikpy chain (URDF-style links, world-aligned at q = 0, as s430iw.xml),
+    ending at the beam point."""
+    from ikpy.chain import Chain
+    from ikpy.link import OriginLink, URDFLink
+
+    joints = [  # (offset from the previous joint, axis), m: the bodies of models/s430iw.xml
+        ((0.0, 0.0, 0.0), (0, 0, 1)),
+        ((0.305, 0.0, 0.74), (0, 1, 0)),
+        ((0.0, 0.0, 1.075), (0, -1, 0)),
+        ((0.0, 0.0, 0.25), (-1, 0, 0)),
+        ((1.275, 0.0, 0.0), (0, -1, 0)),
+        ((0.24, 0.0, 0.0), (-1, 0, 0)),
+    ]
+    links = [OriginLink()]
+    links += [
+        URDFLink(name=f"joint{i + 1}", origin_translation=t, origin_orientation=(0, 0, 0), rotation=a)
+        for i, (t, a) in enumerate(joints)
+    ]
+    links.append(
+        URDFLink(
+            name="beam",
+            origin_translation=(kinematics.SCANNER_LENGTH + kinematics.STANDOFF, 0, 0),
+            origin_orientation=(0, 0, 0),
+            joint_type="fixed",
+        )
+    )
+    return Chain(links, active_links_mask=[False, *[True] * 6, False])
+
+
 def bench_kinematics(n: int, repeat: int) -> str:
-    """Batched FK and all-branch IK vs py-opw-kinematics (and ikpy, numerical, on n/100)."""
+    """Batched FK and all-branch IK vs py-opw-kinematics; numerical IK (ikpy) on n/100 poses."""
     from scipy.spatial.transform import RigidTransform
 
     rng = np.random.default_rng(0)
@@ -85,8 +178,7 @@ def bench_kinematics(n: int, repeat: int) -> str:
     flange_mm[:, :3, 3] *= 1e3
     robot = opw_robot()
     poses = RigidTransform.from_matrix(flange_mm)
-
-    measured = [  # (task group, implementation, seconds)
+    measured = [
         ("IK", "allscan_sim `ik` (8 branches)", best_time(lambda: kinematics.ik(flange, "flange"), repeat)),
         ("IK", "py-opw-kinematics `reach` (8 branches)", best_time(lambda: robot.reach(poses), repeat)),
         (
@@ -97,24 +189,221 @@ def bench_kinematics(n: int, repeat: int) -> str:
         ("FK", "allscan_sim `fk`", best_time(lambda: kinematics.fk(q, "flange"), repeat)),
         ("FK", "py-opw-kinematics `batch_forward`", best_time(lambda: robot.batch_forward(q), repeat)),
     ]
-    return "## Kinematics\n\n" + table(measured, n, unit="pose")
+    text = "## Kinematics\n\n" + table(measured, n, unit="pose")
+    # Numerical IK (ikpy) on a subset: per pose, from q = 0, position + orientation.
+    try:
+        chain = ikpy_chain()
+    except ImportError:
+        return text + "\nikpy: not installed.\n"
+    m = max(10, n // 100)
+    beam = kinematics.fk(q[:m], "beam")
+    home = kinematics.fk(np.zeros(6), "beam")[:3, :3]  # ikpy's end frame is world-aligned at q = 0
+    start = time.perf_counter()
+    found = []
+    for target in beam:
+        frame = np.eye(4)
+        frame[:3, :3], frame[:3, 3] = target[:3, :3] @ home.T, target[:3, 3]
+        found.append(
+            chain.inverse_kinematics_frame(frame, initial_position=np.zeros(8), orientation_mode="all")[1:7]
+        )
+    ikpy_time = time.perf_counter() - start
+    error = np.linalg.norm(kinematics.fk(np.array(found), "beam")[:, :3, 3] - beam[:, :3, 3], axis=1)
+    ours = best_time(lambda: kinematics.ik(beam, "beam"), repeat)
+    return text + (
+        f"\nNumerical IK for comparison: ikpy `inverse_kinematics_frame` (one solution, from q = 0) on "
+        f"{m} of the poses: {ikpy_time / m * 1e6:,.0f} µs per pose, {np.mean(error < 1e-6):.0%} within 1 µm "
+        f"of the target; allscan_sim `ik` on the same poses: {ours / m * 1e6:.1f} µs per pose for all 8 "
+        f"branches, every one exact to 1e-9 m (tests) — {ikpy_time / ours:,.0f}× faster.\n"
+    )
 
 
-def table(measured: list[tuple[str, str, float]], count: int, *, unit: str) -> str:
-    """Markdown table of µs per ``unit``; the ratio is the peer's time over ours in its group."""
-    ours = {group: seconds for group, who, seconds in measured if who.startswith("allscan_sim")}
-    lines = [f"| task | implementation | {unit}s | µs per {unit} | ours faster by |", "|---|---|---|---|---|"]
-    for group, who, seconds in measured:
-        ratio = "—" if who.startswith("allscan_sim") else f"{seconds / ours[group]:.2f}×"
-        lines.append(f"| {group} | {who} | {count} | {seconds / count * 1e6:.3f} | {ratio} |")
+# -- ray casting -----------------------------------------------------------------------------
+
+
+def ray_frames(count: int) -> list[tuple[np.ndarray, np.ndarray, list[np.ndarray], list[np.ndarray]]]:
+    """The rays of ``count`` frames of the default scenario's scan of the thesis sphere:
+    per frame (emitter, fan directions, camera centres, witness directions to the fan's hits)."""
+    from allscan_sim.scenario import Scenario
+    from allscan_sim.simulate import plan_trajectory
+
+    scenario = Scenario.load()
+    surface, scanner = scenario.surface(), scenario.scanner()
+    waypoints = scenario.waypoints(surface, scanner, scenario.target(surface))
+    _, trajectory = plan_trajectory(
+        surface, waypoints, scanner, speed=scenario.speed, max_tilt=scenario.max_tilt
+    )
+    q = trajectory.q[trajectory.scanning & trajectory.reachable]
+    q = q[np.linspace(0, len(q) - 1, count).astype(int)]
+    fan = scanner.fan_in_scanner()
+    frames = []
+    for pose in kinematics.fk(q, "scanner"):
+        rot, emitter = pose[:3, :3], pose[:3, 3]
+        directions = fan @ rot.T
+        # Hits on the sphere (analytic), for the witness rays of both cameras.
+        b = directions @ (emitter - SPHERE_CENTER)
+        c = np.sum((emitter - SPHERE_CENTER) ** 2) - SPHERE_RADIUS**2
+        hits = emitter + (-b - np.sqrt(b * b - c))[:, None] * directions
+        cameras = list(emitter + scanner.camera_offsets() @ rot.T)
+        witness = [(hits - cam) / np.linalg.norm(hits - cam, axis=1, keepdims=True) for cam in cameras]
+        frames.append((emitter, directions, cameras, witness))
+    return frames
+
+
+def sphere_mesh(subdivisions: int) -> trimesh.Trimesh:
+    mesh = trimesh.creation.icosphere(subdivisions=subdivisions, radius=SPHERE_RADIUS)
+    mesh.apply_translation(SPHERE_CENTER)
+    return mesh
+
+
+def part_model(mesh: trimesh.Trimesh | None) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """A MuJoCo model of just the part: the primitive sphere, or ``mesh``."""
+    spec = mujoco.MjSpec()
+    if mesh is None:
+        spec.worldbody.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[SPHERE_RADIUS, 0, 0], pos=SPHERE_CENTER
+        )
+    else:
+        spec.add_mesh(
+            name="part", uservert=mesh.vertices.ravel().tolist(), userface=mesh.faces.ravel().tolist()
+        )
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname="part")
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    return model, data
+
+
+def mujoco_cast_frames(model, data, frames) -> None:
+    """All rays of ``frames`` through mj_multiRay: one call per origin, as the scanner does."""
+    n = len(frames[0][1])
+    geomid, dist, normal = np.empty(n, np.int32), np.empty(n), np.empty(3 * n)
+    for emitter, fan, cameras, witness in frames:
+        for origin, directions in ((emitter, fan), *zip(cameras, witness, strict=True)):
+            mujoco.mj_multiRay(
+                model, data, origin, directions.ravel(), None, 1, -1, geomid, dist, normal, n, mujoco.mjMAXVAL
+            )
+
+
+def _mujoco_worker(args) -> float:
+    """Process-pool worker: build the mesh model, then time the cast of its frames."""
+    subdivisions, frames = args
+    model, data = part_model(sphere_mesh(subdivisions))
+    start = time.perf_counter()
+    mujoco_cast_frames(model, data, frames)
+    return time.perf_counter() - start
+
+
+def flat_rays(frames) -> tuple[np.ndarray, np.ndarray]:
+    origins, directions = [], []
+    for emitter, fan, cameras, witness in frames:
+        for origin, d in ((emitter, fan), *zip(cameras, witness, strict=True)):
+            origins.append(np.broadcast_to(origin, d.shape))
+            directions.append(d)
+    return np.concatenate(origins), np.concatenate(directions)
+
+
+def bench_rays(frame_count: int, repeat: int, subdivisions: int = 6) -> str:
+    """The same laser-fan + witness rays through MuJoCo, Embree and Open3D, primitive and mesh."""
+    frames = ray_frames(frame_count)
+    origins, directions = flat_rays(frames)
+    rays = len(origins)
+    mesh = sphere_mesh(subdivisions)
+    rows = []  # (scene, implementation, rays/s)
+
+    def add(scene: str, who: str, seconds: float | None) -> None:
+        rows.append((scene, who, None if seconds is None else rays / seconds))
+
+    model, data = part_model(None)
+    add(
+        "primitive sphere",
+        "allscan_sim / MuJoCo `mj_multiRay`",
+        best_time(lambda: mujoco_cast_frames(model, data, frames), repeat),
+    )
+    mesh_model, mesh_data = part_model(mesh)
+    add(
+        "mesh",
+        "MuJoCo `mj_multiRay`",
+        best_time(lambda: mujoco_cast_frames(mesh_model, mesh_data, frames), repeat),
+    )
+    with multiprocessing.get_context("spawn").Pool(2) as pool:
+        halves = [(subdivisions, frames[: len(frames) // 2]), (subdivisions, frames[len(frames) // 2 :])]
+        parallel = min(max(pool.map(_mujoco_worker, halves)) for _ in range(repeat))
+    add("mesh", "MuJoCo `mj_multiRay`, frames over 2 processes", parallel)
+    from allscan_sim import embree
+
+    if embree.available():
+        from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+        intersector = RayMeshIntersector(mesh)
+        add(
+            "mesh",
+            "Embree via trimesh, all rays in one call",
+            best_time(
+                lambda: intersector.intersects_location(origins, directions, multiple_hits=False), repeat
+            ),
+        )
+        ours = embree.MeshIntersector(mesh.vertices, mesh.faces, mesh.face_normals)
+
+        def per_frame() -> None:
+            for emitter, fan, cameras, witness in frames:
+                for origin, d in ((emitter, fan), *zip(cameras, witness, strict=True)):
+                    ours.cast(origin, d)
+
+        add(
+            "mesh",
+            "allscan_sim (Embree for the part, per origin as the scanner casts)",
+            best_time(per_frame, repeat),
+        )
+    else:
+        add("mesh", "Embree via trimesh", None)
+    try:
+        import open3d as o3d
+
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(
+            o3d.core.Tensor(mesh.vertices.astype(np.float32)), o3d.core.Tensor(mesh.faces.astype(np.uint32))
+        )
+        tensor = o3d.core.Tensor(np.c_[origins, directions].astype(np.float32))
+        add(
+            "mesh",
+            "Open3D `RaycastingScene`, 1 thread",
+            best_time(lambda: scene.cast_rays(tensor, nthreads=1), repeat),
+        )
+        add(
+            "mesh",
+            "Open3D `RaycastingScene`, all threads",
+            best_time(lambda: scene.cast_rays(tensor), repeat),
+        )
+    except ImportError:
+        add("mesh", "Open3D `RaycastingScene`", None)
+
+    embree_rate = next((r for s, w, r in rows if w.startswith("Embree") and r), None)
+    lines = [
+        f"## Ray casting: {frame_count} frames of the default scan ({rays:,} rays: each frame's laser fan "
+        f"and both cameras' witness rays), thesis sphere as a primitive and as a "
+        f"{len(mesh.faces):,}-face mesh\n",
+        "| scene | implementation | M rays/s | vs Embree (mesh) |",
+        "|---|---|---|---|",
+    ]
+    for scene_name, who, rate in rows:
+        if rate is None:
+            lines.append(f"| {scene_name} | {who} | not installed | — |")
+        else:
+            ratio = f"{rate / embree_rate:.2f}×" if embree_rate else "—"
+            lines.append(f"| {scene_name} | {who} | {rate / 1e6:.2f} | {ratio} |")
+    lines.append(
+        "\nThe 2-process row times each worker's cast loop after it built its model (the wall time of"
+        " the slower worker); the full scan's parallel mode is timed in *Parallel mode* below."
+    )
     return "\n".join(lines) + "\n"
+
+
+# -- end to end, scaling, parallel -----------------------------------------------------------
 
 
 def timed_run(scenario, *, workers: int = 1, recording: bool = True) -> dict:
     """Run ``scenario`` and write its outputs (as `allscan run` does, imports excluded): wall
     time by stage, total, and the recording's size."""
-    import tempfile
-
     from allscan_sim.outputs import staging_dir
     from allscan_sim.record import write_recording
     from allscan_sim.runner import run_scenario, write_run
@@ -131,8 +420,17 @@ def timed_run(scenario, *, workers: int = 1, recording: bool = True) -> dict:
             write_recording(staging / "scan.rrd", run)
         rec = time.perf_counter() - t0
         size = (staging / "scan.rrd").stat().st_size if recording else 0
-    return {**run.metrics["wall_time_s"], "run": simulated, "writing files": files, "recording": rec,
-            "total": time.perf_counter() - start, "rrd_bytes": size, "run_metrics": run.metrics}  # fmt: skip
+        cloud = (Path(tmp) / "cloud.ply").read_bytes()
+    return {
+        **run.metrics["wall_time_s"],
+        "run": simulated,
+        "writing files": files,
+        "recording": rec,
+        "total": time.perf_counter() - start,
+        "rrd_bytes": size,
+        "run_metrics": run.metrics,
+        "cloud": cloud,
+    }
 
 
 def bench_end_to_end(points_per_line: int, repeat: int) -> str:
@@ -143,7 +441,7 @@ def bench_end_to_end(points_per_line: int, repeat: int) -> str:
     scenario = Scenario.load()
     scenario.data["scanner"]["points_per_line"] = points_per_line
     runs = [timed_run(scenario) for _ in range(repeat)]
-    best = {k: min(r[k] for r in runs) for k in runs[0] if k != "run_metrics"}
+    best = {k: min(r[k] for r in runs) for k in runs[0] if k not in ("run_metrics", "cloud")}
     m = runs[0]["run_metrics"]
     scan_time = m["total_time_s"]
     without = best["total"] - best["recording"]
@@ -152,8 +450,8 @@ def bench_end_to_end(points_per_line: int, repeat: int) -> str:
     return (
         f"## End to end: the default scenario ({points_per_line} points per line, "
         f"{m['frames']} frames, {m['points']:,} points)\n\n"
-        "Wall time of `run_scenario` + `write_run` (what `allscan run` does after its imports), "
-        f"best of {repeat}.\n\n"
+        "Wall time of `run_scenario` + `write_run` (what `allscan run` does after its imports, which take"
+        f" about 1.5 s), best of {repeat}.\n\n"
         "| stage | wall time (s) |\n|---|---|\n" + "\n".join(rows) + "\n\n"
         f"- Simulated scan and travel time: {scan_time:.1f} s.\n"
         f"- Real-time factor (scan time ÷ wall time): **{scan_time / best['total']:.1f} with the "
@@ -164,18 +462,138 @@ def bench_end_to_end(points_per_line: int, repeat: int) -> str:
     )
 
 
+# Runs `allscan run` and then reports the process's peak resident memory. VmHWM (not ru_maxrss,
+# which a forked child inherits from its parent's size) is reset when the process execs.
+PEAK_MEMORY_WRAPPER = """
+import sys
+from allscan_sim.cli import main
+try:
+    code = main(sys.argv[2:])
+finally:
+    with open("/proc/self/status") as status, open(sys.argv[1], "w") as out:
+        out.write(next(line for line in status if line.startswith("VmHWM")).split()[1])
+sys.exit(code)
+"""
+
+
+def measure_cli(
+    scenario_text: str | None, *args: str, files: dict[str, bytes] | None = None
+) -> tuple[float, float, dict]:
+    """Run `allscan run` on ``scenario_text`` in a fresh process: (wall s, peak memory MB, metrics)."""
+    import json
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, content in (files or {}).items():
+            (Path(tmp) / name).write_bytes(content)
+        command = ["run", "--out", f"{tmp}/out", "--quiet", *args]
+        if scenario_text is not None:
+            (Path(tmp) / "s.toml").write_text(scenario_text)
+            command.insert(1, f"{tmp}/s.toml")
+        start = time.perf_counter()
+        result = subprocess.run(
+            [sys.executable, "-c", PEAK_MEMORY_WRAPPER, f"{tmp}/peak", *command], check=False
+        )
+        wall = time.perf_counter() - start
+        if result.returncode not in (0, 1):
+            raise RuntimeError(f"allscan {' '.join(command)} failed")
+        peak_mb = int((Path(tmp) / "peak").read_text()) / 1024
+        metrics = json.loads((Path(tmp) / "out" / "metrics.json").read_text())["metrics"]
+    return wall, peak_mb, metrics
+
+
+def default_text(**scanner) -> str:
+    text = (REPO / "scenarios" / "default.toml").read_text()
+    extra = "".join(f"{k} = {v}\n" for k, v in scanner.items())
+    return text.replace("[scanner]\n", "[scanner]\n" + extra)
+
+
+def bench_scaling(scale: int, repeat: int) -> str:
+    """Wall time and peak memory of whole runs (fresh processes) against frames, points per line
+    and mesh face count, and a scan of about 10 million points with and without its recording."""
+    lines = [
+        "## Scaling (whole `allscan run` processes; *simulation* excludes imports and writing)\n",
+        "| case | frames | points | rays | process wall (s) | simulation (s) | µs per ray | peak memory MB |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+
+    def row(label: str, text: str, *args: str, files=None) -> None:
+        wall, rss, m = measure_cli(text, *args, files=files)
+        simulation = m["wall_time_s"]["total"]  # set-up to metrics, in process: no imports, no writing
+        lines.append(
+            f"| {label} | {m['frames']:,} | {m['points']:,} | {m['rays_cast']:,} | {wall:.1f} | "
+            f"{simulation:.1f} | {simulation / m['rays_cast'] * 1e6:.2f} | {rss:,.0f} |"
+        )
+
+    for factor in (1, 4, 16)[: 3 if scale else 1]:
+        row(
+            f"frames ×{factor} (frame rate {30 * factor} Hz)",
+            default_text(frame_rate_hz=30.0 * factor),
+            "--no-rrd",
+        )
+    for ppl in (50, 200, 800)[: 3 if scale else 1]:
+        row(f"{ppl} points per line", default_text(points_per_line=ppl), "--no-rrd")
+    for subdivisions in (3, 5, 7)[: 3 if scale else 1]:
+        mesh = sphere_mesh(subdivisions)
+        mesh.apply_translation(-SPHERE_CENTER)
+        mesh.apply_scale(1e3)
+        text = (
+            '[component]\ntype = "mesh"\npath = "sphere.stl"\nunit = "mm"\n'
+            "pose = { position_mm = [1800.0, 0.0, 0.0], wpr_deg = [0.0, 0.0, 0.0] }\n"
+            '[path]\nstrategy = "raster"\n[target]\nfacing = [0.0, 0.0, 1.0]\nfacing_max_deg = 40.0\n'
+        )
+        row(
+            f"sphere as a {len(mesh.faces):,}-face mesh, raster",
+            text,
+            "--no-rrd",
+            files={"sphere.stl": mesh.export(file_type="stl")},
+        )
+    if scale:
+        big = default_text(points_per_line=1800, frame_rate_hz=60.0)
+        row("about 10 million points (1 800 points per line, 60 Hz)", big, "--no-rrd")
+        row("the same, with its Rerun recording", big)
+    return (
+        "\n".join(lines)
+        + "\n\nTarget: cost linear in rays, nearly flat in face count, 10 M points under 2 GB.\n"
+    )
+
+
+def bench_parallel(frame_factor: int, repeat: int) -> str:
+    """A long scan (the default scenario at ``frame_factor`` × its frame rate): serial against
+    --workers 2, with the clouds compared byte for byte."""
+    from allscan_sim.scenario import Scenario
+
+    scenario = Scenario.load()
+    scenario.data["scanner"]["frame_rate_hz"] = 30.0 * frame_factor
+    serial = [timed_run(scenario, recording=False) for _ in range(repeat)]
+    parallel = [timed_run(scenario, workers=2, recording=False) for _ in range(repeat)]
+    same = serial[0]["cloud"] == parallel[0]["cloud"]
+    s, p = min(r["total"] for r in serial), min(r["total"] for r in parallel)
+    m = serial[0]["run_metrics"]
+    return (
+        f"## Parallel mode: the default scenario at {30 * frame_factor} Hz ({m['frames']:,} frames, "
+        f"{m['points']:,} points), no recording\n\n"
+        "| workers | wall (s) | real-time factor |\n|---|---|---|\n"
+        f"| 1 | {s:.2f} | {m['total_time_s'] / s:.1f} |\n| 2 | {p:.2f} | {m['total_time_s'] / p:.1f} |\n\n"
+        f"Speed-up {s / p:.2f}× on 2 cores (worker processes are spawned: each imports the package and "
+        f"builds its cell, about 1 s). Clouds byte-identical: **{same}**.\n"
+    )
+
+
 SECTIONS: dict[str, Callable[[int, int], str]] = {
     "kinematics": bench_kinematics,
+    "rays": bench_rays,
     "end_to_end": bench_end_to_end,
+    "parallel": bench_parallel,
+    "scaling": bench_scaling,
 }
-FULL_SIZES = {"kinematics": 100_000, "end_to_end": 200}
-QUICK_SIZES = {"kinematics": 100, "end_to_end": 10}
+FULL_SIZES = {"kinematics": 100_000, "rays": 300, "end_to_end": 200, "parallel": 8, "scaling": 1}
+QUICK_SIZES = {"kinematics": 100, "rays": 4, "end_to_end": 10, "parallel": 1, "scaling": 0}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="tiny sizes, one repeat (smoke test)")
-    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--only", choices=sorted(SECTIONS), action="append", help="run only these sections")
     parser.add_argument("--out", type=Path, help="write the markdown here (else print it)")
     args = parser.parse_args(argv)
@@ -184,17 +602,32 @@ def main(argv: list[str] | None = None) -> int:
     repeat = 1 if args.quick else args.repeat
     parts = [
         "# Benchmarks\n",
-        f"Generated by `python scripts/bench.py` on {datetime.date.today().isoformat()}.\n",
+        f"Generated by `python scripts/bench.py` on {datetime.date.today().isoformat()}"
+        + (" (quick sizes)." if args.quick else "."),
+        "",
         f"- Machine: {machine()}",
         "- Versions: "
         + ", ".join(
-            f"{p} {version(p)}" for p in ("allscan-sim", "numpy", "mujoco", "py-opw-kinematics", "trimesh")
+            f"{p} {version(p)}"
+            for p in (
+                "allscan-sim",
+                "numpy",
+                "mujoco",
+                "trimesh",
+                "embreex",
+                "rerun-sdk",
+                "py-opw-kinematics",
+                "ikpy",
+                "open3d",
+            )
         ),
         "",
     ]
     for name in names:
         size = QUICK_SIZES[name] if args.quick else FULL_SIZES[name]
         parts.append(SECTIONS[name](size, repeat))
+        print(f"bench: {name} done", file=sys.stderr, flush=True)
+    parts.append(FINDINGS)
     text = "\n".join(parts)
     if args.out:
         args.out.write_text(text)

@@ -296,3 +296,38 @@ def test_out_that_is_a_file_is_rejected(tmp_path):
     result = allscan("run", "--out", str(target))
     assert result.returncode == 2
     assert "--out" in result.stderr and "not a directory" in result.stderr
+
+
+def test_parallel_workers_give_identical_results(tmp_path, default_run):
+    """--workers 2 spreads the frames over processes; clouds, joints and metrics are identical."""
+    _, out, doc = default_run
+    result = allscan("run", "--out", str(tmp_path / "p"), "--no-rrd", "--workers", "2")
+    assert result.returncode == 0, result.stderr
+    for name in ("cloud.ply", "joints.csv", "waypoints.csv"):
+        assert (tmp_path / "p" / name).read_bytes() == (out / name).read_bytes(), name
+    parallel = json.loads((tmp_path / "p" / "metrics.json").read_text())
+    assert stable(parallel["metrics"]) == stable(doc["metrics"])
+
+
+def test_several_scenarios_run_side_by_side(tmp_path):
+    """`allscan run A.toml B.toml --out DIR` writes DIR/A/ and DIR/B/; --workers 2 runs them at once
+    and gives the same files as one at a time."""
+    small = tmp_path / "small.toml"
+    small.write_text(
+        "[path]\nbeta_max_deg = 15.0\n[scanner]\npoints_per_line = 30\n[target]\nbeta_max_deg = 15.0\n"
+    )
+    other = tmp_path / "other.toml"
+    other.write_text(small.read_text().replace("points_per_line = 30", "points_per_line = 40"))
+    for workers in ("1", "2"):
+        result = allscan(
+            "run", str(small), str(other), "--out", str(tmp_path / workers), "--no-rrd", "--workers", workers
+        )
+        assert result.returncode == 1, result.stderr  # sparse scans: their density checks fail ...
+        assert "checks failed: small: min_density_per_mm2, other: min_density_per_mm2" in result.stderr
+        assert "scenario small:" in result.stdout and "scenario other:" in result.stdout  # ... both ran
+    for name in ("small", "other"):
+        for file in ("cloud.ply", "joints.csv"):
+            assert (tmp_path / "1" / name / file).read_bytes() == (tmp_path / "2" / name / file).read_bytes()
+    clash = allscan("run", str(small), str(small), "--out", str(tmp_path / "x"))
+    assert clash.returncode == 2 and "file names must differ" in clash.stderr
+    assert allscan("run", "--out", str(tmp_path / "y"), "--workers", "0").returncode == 2

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from allscan_sim import cell as cellmod
-from allscan_sim import kinematics
+from allscan_sim import embree, kinematics
 from allscan_sim.cell import Cell
 from allscan_sim.paths import tool_poses
 from allscan_sim.scanner import REJECT_REASONS, LaserLineScanner, RayCaster, truncated_normal
@@ -166,6 +166,30 @@ def test_noise_is_seeded_per_frame():
     assert np.abs(z).max() <= 4.0 and abs(z.std() - 0.9993) < 0.01  # sd of N(0,1) cut at 4
 
 
+@pytest.mark.skipif(not embree.available(), reason="embreex has no wheel for this platform")
+def test_embree_part_rays_equal_mujoco_mesh_rays(rng):
+    """Mesh parts are cast with Embree: ray by ray it agrees with MuJoCo's own mesh rays."""
+    scenario = Scenario.load(SCENARIOS[[p.stem for p in SCENARIOS].index("mesh_hub")])
+    spec = scenario.scanner()
+    cell = Cell.with_part(scenario.surface(), standoff=spec.standoff, camera_offsets=spec.camera_offsets())
+    cell.set_joints(np.array([0.0, 0.2, 0.3, 0.0, -1.2, 0.0]))
+    fast, plain = RayCaster(cell, spec), RayCaster(cell, spec, use_embree=False)
+    assert fast.part_mesh is not None and plain.part_mesh is None
+    part_hits = 0
+    for _ in range(40):
+        origin = rng.uniform([1.2, -0.5, 0.3], [2.2, 0.5, 1.5])
+        directions = rng.normal(size=(250, 3)) + [0.0, 0.0, -1.0]
+        directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+        d1, g1, n1 = (a.copy() for a in fast.cast(origin, directions))
+        d2, g2, n2 = (a.copy() for a in plain.cast(origin, directions))
+        np.testing.assert_array_equal(g1, g2)
+        np.testing.assert_allclose(d1, d2, atol=1e-6)  # Embree is single precision
+        on_part = fast.is_part[g1]
+        np.testing.assert_allclose(n1[on_part], n2[on_part], atol=1e-4)  # MuJoCo keeps meshes in float32
+        part_hits += int(on_part.sum())
+    assert part_hits > 800
+
+
 def scene_cells():
     yield "scene.xml", Cell.default()
     for path in SCENARIOS:
@@ -180,7 +204,7 @@ def scene_cells():
 @pytest.mark.parametrize(("name", "cell"), list(scene_cells()), ids=lambda x: x if isinstance(x, str) else "")
 def test_multiray_equals_ray_on_every_shipped_scene(name, cell, rng):
     """Guard against mj_multiRay culling bugs (MuJoCo <= 3.4): compare it ray by ray with mj_ray."""
-    caster = RayCaster(cell, LaserLineScanner())
+    caster = RayCaster(cell, LaserLineScanner(), use_embree=False)
     cell.set_joints(np.array([0.2, 0.3, 0.4, 0.5, -1.2, 0.3]))
     m, d = cell.model, cell.data
     geomid = np.zeros(1, dtype=np.int32)

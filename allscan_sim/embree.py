@@ -1,0 +1,50 @@
+"""Ray casting against a mesh part with Intel Embree (``embreex``, the backend trimesh uses).
+
+MuJoCo's ``mj_multiRay`` walks its mesh BVH at about 0.3 million rays/s on an 82k-face mesh
+here, Embree at about 3 million (BENCHMARKS.md), so for mesh parts the scanner asks Embree for
+the part and MuJoCo for everything else (robot, scanner, floor), and keeps the nearer hit.
+Embree works in single precision: hit distances agree with MuJoCo's to about 1e-7 m.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+try:
+    from embreex import rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+except ImportError:  # no wheel for this platform: MuJoCo casts against the mesh itself
+    rtcore_scene = None
+
+
+def available() -> bool:
+    return rtcore_scene is not None
+
+
+class MeshIntersector:
+    """First hits of rays with one triangle mesh (world frame, m)."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, face_normals: np.ndarray):
+        if rtcore_scene is None:
+            raise RuntimeError("embreex is not installed")
+        self._scene = rtcore_scene.EmbreeScene()
+        self._mesh = TriangleMesh(
+            scene=self._scene,
+            vertices=np.ascontiguousarray(vertices, dtype=np.float32),
+            indices=np.ascontiguousarray(faces, dtype=np.int32),
+        )
+        self.face_normals = np.asarray(face_normals, dtype=float)
+
+    def cast(self, origin: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rays from ``origin`` (3,) along unit ``directions`` (n, 3): (distance (n,), face (n,),
+        outward face normal (n, 3)); distance is +inf and face -1 where a ray misses."""
+        n = len(directions)
+        origins = np.broadcast_to(np.asarray(origin, dtype=np.float32), (n, 3))
+        hit = self._scene.run(
+            np.ascontiguousarray(origins), np.ascontiguousarray(directions, dtype=np.float32), output=1
+        )
+        face = hit["primID"].astype(np.int64)
+        missed = face < 0
+        distance = np.where(missed, np.inf, hit["tfar"].astype(float))
+        normal = self.face_normals[np.where(missed, 0, face)]
+        return distance, np.where(missed, -1, face), normal
