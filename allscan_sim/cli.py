@@ -5,12 +5,13 @@
     allscan defaults                                          print every scenario key and default
 
 Exit codes: 0 all checks passed, 1 a check failed, 2 invalid input (one-line message),
-130 interrupted (SIGINT), 143 terminated (SIGTERM).
+70 internal error, 130 interrupted (SIGINT), 143 terminated (SIGTERM).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import time
@@ -18,7 +19,7 @@ from pathlib import Path
 
 from .errors import AllscanError
 
-EXIT_OK, EXIT_CHECK_FAILED, EXIT_INVALID = 0, 1, 2
+EXIT_OK, EXIT_CHECK_FAILED, EXIT_INVALID, EXIT_INTERNAL = 0, 1, 2, 70
 
 
 class Interrupted(BaseException):
@@ -41,8 +42,9 @@ outputs (in --out DIR, written atomically):
   waypoints.csv per waypoint: position, normal, status, tilt and roll used, why unreachable
   scan.rrd      Rerun recording (skip with --no-rrd)
 
-exit codes: 0 all checks passed, 1 a check failed, 2 invalid input,
-            130 interrupted (SIGINT), 143 terminated (SIGTERM); outputs stay as they were
+exit codes: 0 all checks passed, 1 a check failed, 2 invalid input, 70 internal error,
+            130 interrupted (SIGINT), 143 terminated (SIGTERM); on 2, 70, 130 and 143 the
+            outputs stay as they were
 """
 
 
@@ -230,10 +232,15 @@ def _view(args) -> int:
             return EXIT_OK
 
 
+def _one_line(message: object) -> str:
+    return " ".join(str(message).split())
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, _raise_interrupted)
+    previous = {
+        signum: signal.signal(signum, _raise_interrupted) for signum in (signal.SIGINT, signal.SIGTERM)
+    }
     try:
         if args.command == "view":
             return _view(args)
@@ -244,9 +251,21 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_OK
         return _run(args)
     except AllscanError as exc:
-        print(f"allscan: error: {exc}", file=sys.stderr)
+        print(f"allscan: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_INVALID
     except Interrupted as stop:
         name = signal.Signals(stop.signum).name
         print(f"allscan: interrupted by {name}; outputs not written or changed", file=sys.stderr)
         return 128 + stop.signum
+    except Exception as exc:  # a bug: still one line, outputs untouched, the traceback on request
+        if os.environ.get("ALLSCAN_DEBUG"):
+            raise
+        print(
+            f"allscan: internal error: {type(exc).__name__}: {_one_line(exc)}; outputs not written or "
+            "changed (set ALLSCAN_DEBUG=1 for the traceback, and please report it)",
+            file=sys.stderr,
+        )
+        return EXIT_INTERNAL
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)

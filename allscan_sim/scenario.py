@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import difflib
 import importlib.resources
+import json
 import math
 import tomllib
 from dataclasses import dataclass
@@ -109,7 +110,7 @@ SCHEMA: dict[str, dict[str, Key | dict]] = {
         ),
         "cameras": Key("str", "both", "cameras that must see a point", choices=("both", "one")),
         "noise_mm": Key("float", 0.025, "range noise sigma at normal incidence (grows as 1/cos)", low=0),
-        "seed": Key("int", 1, "seed of the noise (and of mesh target cells)", low=0, high=2**63 - 1),
+        "seed": Key("int", 1, "seed of the noise (and of mesh target cells)", low=0),
     },
     "target": {
         "cell_mm": Key("float", 20.0, "size of the equal-area target cells", low=1, high=1000),
@@ -136,6 +137,11 @@ SCHEMA: dict[str, dict[str, Key | dict]] = {
         "min_density_per_mm2": Key("float", 0.05, "5th-percentile density of covered cells at least", low=0),
     },
 }
+
+
+def _printable(name: str) -> str:
+    """A key as it can be shown on one line: as is if it is a plain name, else quoted."""
+    return name if name.replace("_", "a").isalnum() and name.isascii() else repr(name)
 
 
 def _suggest(name: str, valid) -> str:
@@ -245,7 +251,8 @@ def _table(name: str, given: Any, schema: dict, component_type: str) -> dict:
             if key in schema and not key.startswith("_"):
                 raise ScenarioError(f"{name}.{key}: does not apply to component.type = {component_type!r}")
             raise ScenarioError(
-                f"{name}.{key}: unknown key; {_suggest(key, applicable)}valid keys: {', '.join(applicable)}"
+                f"{name}.{_printable(key)}: unknown key; {_suggest(key, applicable)}"
+                f"valid keys: {', '.join(applicable)}"
             )
     resolved = {}
     for key, spec in applicable.items():
@@ -262,7 +269,8 @@ def validate(document: dict) -> dict:
     for table in document:
         if table not in SCHEMA:
             raise ScenarioError(
-                f"[{table}]: unknown table; {_suggest(table, SCHEMA)}valid tables: {', '.join(SCHEMA)}"
+                f"[{_printable(table)}]: unknown table; {_suggest(table, SCHEMA)}"
+                f"valid tables: {', '.join(SCHEMA)}"
             )
     component = document.get("component", {})
     ctype = component.get("type", "sphere") if isinstance(component, dict) else "sphere"
@@ -481,31 +489,48 @@ class Scenario:
         return label
 
 
+def toml_value(value: Any) -> str:
+    """A scenario value as TOML: strings quoted, floats exact (repr), arrays and inline tables."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)  # a TOML basic string
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {toml_value(v)}" for k, v in value.items()) + " }"
+    return str(value)
+
+
+def to_toml(data: dict) -> str:
+    """A resolved scenario (``validate``'s result) as a TOML document that parses back to it."""
+    lines = []
+    for table, values in data.items():
+        lines.append(f"[{table}]")
+        lines += [f"{key} = {toml_value(value)}" for key, value in values.items()]
+        lines.append("")
+    return "\n".join(lines)
+
+
 def defaults_toml() -> str:
     """Every key with its default and doc, as a commented TOML document."""
     lines = ["# allscan scenario: every key, its default and meaning (mm, degrees, seconds).", ""]
-
-    def fmt(value: Any) -> str:
-        if isinstance(value, str):
-            return f'"{value}"'
-        if isinstance(value, list):
-            return "[" + ", ".join(fmt(v) for v in value) + "]"
-        return f"{value:g}" if isinstance(value, float) else str(value)
-
     for table, schema in SCHEMA.items():
         lines.append(f"[{table}]")
         for key, spec in schema.items():
             if isinstance(spec, dict):
-                inner = ", ".join(f"{k} = {fmt(v.default)}" for k, v in spec.items() if not k.startswith("_"))
-                lines.append(f"# part pose (type = 'mesh' only)\n# {key} = {{ {inner} }}")
+                inner = {k: v.default for k, v in spec.items() if not k.startswith("_")}
+                lines.append(f"# part pose (type = 'mesh' only)\n# {key} = {toml_value(inner)}")
                 continue
             choices = f" [{' | '.join(spec.choices)}]" if spec.choices else ""
             if spec.only and spec.only != SCHEMA["component"]["type"].default:  # other part types
                 lines.append(f"# {spec.doc}{choices} (type = '{spec.only}' only)")
-                lines.append(f"# {key} = {fmt(spec.default)}")
+                lines.append(f"# {key} = {toml_value(spec.default)}")
             else:
                 only = f" (type = '{spec.only}' only)" if spec.only else ""
                 lines.append(f"# {spec.doc}{choices}{only}")
-                lines.append(f"{key} = {fmt(spec.default)}")
+                lines.append(f"{key} = {toml_value(spec.default)}")
         lines.append("")
     return "\n".join(lines)

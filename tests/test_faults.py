@@ -1,0 +1,121 @@
+"""Faults never lose data: an interrupted or failing run leaves the previous outputs (or none),
+and the results do not depend on how the frames were spread over processes."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from allscan_sim import cli
+from allscan_sim.cell import Cell
+from allscan_sim.cloud import CloudWriter
+from allscan_sim.scanner import RayCaster
+from allscan_sim.scenario import Scenario, parse
+from allscan_sim.simulate import merge_scans, plan_trajectory, scan_frames
+
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+QUICK = """
+[path]
+beta_max_deg = 20.0
+[scanner]
+points_per_line = 30
+[target]
+beta_max_deg = 20.0
+min_points_per_cell = 3
+[checks]
+min_density_per_mm2 = 0.0
+"""
+LONG = QUICK.replace("points_per_line = 30", "points_per_line = 400\nframe_rate_hz = 600.0")
+
+
+def snapshot(directory: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(directory.iterdir())}
+
+
+@pytest.mark.parametrize(("signum", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_mid_scan_leaves_the_previous_outputs(signum, code, tmp_path):
+    quick, long = tmp_path / "quick.toml", tmp_path / "long.toml"
+    quick.write_text(QUICK)
+    long.write_text(LONG)
+    out = tmp_path / "out"
+    first = [sys.executable, "-m", "allscan_sim", "run", str(quick), "--out", str(out), "--quiet"]
+    assert subprocess.run(first, check=False).returncode == 0
+    before = snapshot(out)
+    assert set(before) == {"cloud.ply", "joints.csv", "metrics.json", "scan.rrd", "waypoints.csv"}
+    process = subprocess.Popen(
+        [sys.executable, "-m", "allscan_sim", "run", str(long), "--out", str(out), "--quiet"],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while not any((p / "cloud.bin").exists() for p in out.glob(".allscan-*")):  # scanning has started
+        assert process.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+    time.sleep(1.0)
+    process.send_signal(signum)
+    assert process.wait(timeout=60) == code
+    assert f"interrupted by {signal.Signals(signum).name}" in process.stderr.read()
+    assert snapshot(out) == before  # byte for byte, and no staging folder left
+    assert not list(out.glob(".allscan-*"))
+
+
+def test_an_exception_mid_scan_leaves_the_previous_outputs(tmp_path, monkeypatch, capsys):
+    quick = tmp_path / "quick.toml"
+    quick.write_text(QUICK)
+    out = tmp_path / "out"
+    assert cli.main(["run", str(quick), "--out", str(out), "--quiet", "--no-rrd"]) == 0
+    before = snapshot(out)
+    calls = []
+    original = RayCaster.scan
+
+    def failing(self, frame_index):
+        calls.append(frame_index)
+        if len(calls) > 20:
+            raise RuntimeError("simulated failure\nin the middle of the scan")
+        return original(self, frame_index)
+
+    monkeypatch.setattr(RayCaster, "scan", failing)
+    capsys.readouterr()
+    assert cli.main(["run", str(quick), "--out", str(out), "--quiet", "--no-rrd"]) == cli.EXIT_INTERNAL
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err]  # one line
+    assert "internal error: RuntimeError: simulated failure in the middle of the scan" in err
+    assert snapshot(out) == before and not list(out.glob(".allscan-*"))
+
+
+def test_scans_do_not_depend_on_the_order_frames_run_in():
+    """Parts of the frames scanned in reverse order (as parallel workers may finish) and joined
+    in frame order equal one serial pass, byte for byte."""
+    scenario = Scenario(parse(QUICK), SCENARIOS, "order")
+    surface, spec = scenario.surface(), scenario.scanner()
+    waypoints = scenario.waypoints(surface, spec, scenario.target(surface))
+    _, trajectory = plan_trajectory(
+        surface, waypoints, spec, speed=scenario.speed, max_tilt=scenario.max_tilt
+    )
+    frames = np.arange(len(trajectory.q))
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+
+        def scan(part: np.ndarray, name: str):
+            cell = Cell.with_part(surface, standoff=spec.standoff, camera_offsets=spec.camera_offsets())
+            writer = CloudWriter(tmp / name)
+            result = scan_frames(cell, trajectory, spec, part, writer=writer)
+            writer.close()
+            return result
+
+        serial = scan(frames, "serial.bin")
+        parts = np.array_split(frames, 5)
+        scanned = {k: scan(parts[k], f"part{k}.bin") for k in reversed(range(5))}  # last part first
+        merged = merge_scans([scanned[k] for k in range(5)])
+        joined = b"".join((tmp / f"part{k}.bin").read_bytes() for k in range(5))
+        assert joined == (tmp / "serial.bin").read_bytes()
+    for field in ("frames", "collision", "accepted", "rejected"):
+        np.testing.assert_array_equal(getattr(merged, field), getattr(serial, field))
+    assert merged.rays_cast == serial.rays_cast

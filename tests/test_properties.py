@@ -1,0 +1,188 @@
+"""Property-based tests (hypothesis) and a bounded fuzz of the scenario loader."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from allscan_sim import coverage, kinematics, paths, scenario
+from allscan_sim.cloud import records
+from allscan_sim.errors import ScenarioError
+from allscan_sim.surfaces import Sphere
+
+LIMITS = kinematics.LIMITS
+FAST = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def joints(margin: float = 0.0):
+    """Joint vectors within the limits (shrunk by ``margin`` rad)."""
+    return st.tuples(
+        *(
+            st.floats(float(lo) + margin, float(hi) - margin)
+            for lo, hi in zip(LIMITS.lower, LIMITS.upper, strict=True)
+        )
+    ).map(np.array)
+
+
+@FAST
+@given(q=joints())
+def test_fk_ik_round_trip_over_the_joint_space(q):
+    target = kinematics.fk(q, "beam")
+    solutions = kinematics.ik(target)
+    found = np.isfinite(solutions[:, 0])
+    assert found.any()
+    reached = kinematics.fk(solutions[found], "beam")
+    np.testing.assert_allclose(reached, np.broadcast_to(target, reached.shape), atol=1e-9)
+    if abs(math.sin(q[4])) > 1e-3:
+        distance = np.abs(kinematics.wrap_angle(solutions[found] - q)).max(axis=1)
+        assert distance.min() < 1e-8
+
+
+def regular(q: np.ndarray) -> bool:
+    """Away from the wrist, elbow and shoulder singularities (and from limits)."""
+    frames = kinematics.link_frames(q)
+    wrist = frames[4, :3, 3]
+    elbow_angle = math.cos(q[2] + math.atan2(0.25, 1.275))  # cos(gamma): 0 with the arm stretched
+    return abs(math.sin(q[4])) > 0.2 and abs(elbow_angle) > 0.2 and math.hypot(*wrist[:2]) > 0.3
+
+
+@FAST
+@given(q=joints(margin=0.05), step=st.tuples(*[st.floats(-1e-3, 1e-3)] * 6).map(np.array))
+def test_ik_nearest_is_continuous(q, step):
+    """A small pose change gives a small joint change (away from singularities)."""
+    if not regular(q) or not regular(q + step):
+        return
+    solved = kinematics.ik_nearest(kinematics.fk(q + step, "beam"), q)
+    assert np.abs(solved - q).max() < 0.02
+    np.testing.assert_allclose(solved, q + step, atol=1e-8)
+
+
+@FAST
+@given(
+    alpha=st.floats(0, 2 * np.pi),
+    beta=st.floats(0, np.pi),
+    center=st.tuples(*[st.floats(-3, 3)] * 3),
+    radius=st.floats(0.01, 2.0),
+)
+def test_sphere_points_lie_on_the_sphere_with_unit_normals(alpha, beta, center, radius):
+    sphere = Sphere(np.array(center), radius)
+    point, normal = sphere.point(alpha, beta), sphere.normal(alpha, beta)
+    assert abs(np.linalg.norm(point - sphere.center) - radius) < 1e-12
+    assert abs(np.linalg.norm(normal) - 1) < 1e-12
+    np.testing.assert_allclose(sphere.project(point + 0.1 * normal)[0], point, atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(beta_max=st.floats(5, 80), spacing=st.floats(0.05, 0.3))
+def test_ring_waypoints_lie_on_the_sphere(beta_max, spacing):
+    sphere = Sphere(np.array([1.8, 0.0, 0.0]), 0.6358)
+    wp = paths.rings(
+        sphere, beta_max=np.radians(beta_max), spacing=spacing, swath=spacing * 1.25, waypoint_spacing=0.03
+    )
+    np.testing.assert_allclose(np.linalg.norm(wp.points - sphere.center, axis=1), sphere.radius, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(wp.travel, axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.sum(wp.travel * wp.normals, axis=1), 0.0, atol=1e-12)
+
+
+SPHERE = Sphere(np.array([0.0, 0.0, 0.0]), 1.0)
+TARGET = SPHERE.target_cells(0.1, beta_max=np.radians(60))
+
+
+@FAST
+@given(
+    first=st.lists(st.tuples(st.floats(0, 2 * np.pi), st.floats(0, np.pi)), max_size=300),
+    added=st.lists(st.tuples(st.floats(0, 2 * np.pi), st.floats(0, np.pi)), max_size=300),
+    need=st.integers(1, 4),
+)
+def test_coverage_never_drops_when_points_are_added(first, added, need):
+    def cover(angles):
+        a = np.array(angles, dtype=float).reshape(-1, 2)
+        p = SPHERE.point(a[:, 0], a[:, 1])
+        cloud = records(p, p, np.zeros(len(p)), np.zeros(len(p)), 0)
+        return coverage.coverage_fraction(
+            TARGET, coverage.cell_counts(TARGET, coverage.locate_cloud(TARGET, cloud)), need
+        )
+
+    assert cover(first + added) >= cover(first)
+
+
+def scenario_values():
+    """Valid resolved scenarios: each key drawn within its documented range."""
+
+    def value(spec: scenario.Key):
+        if spec.kind == "float":
+            low = 0.0 if spec.low is None else spec.low
+            high = low + 1e4 if spec.high is None else spec.high
+            return st.floats(
+                low, high, exclude_min=spec.open_low, exclude_max=spec.open_high, allow_nan=False
+            )
+        if spec.kind == "int":
+            low = 0 if spec.low is None else int(spec.low)
+            return st.integers(low, int(spec.high) if spec.high is not None else low + 1000)
+        if spec.kind == "str":
+            return st.sampled_from(spec.choices) if spec.choices else st.just(spec.default)
+        return st.just(spec.default)
+
+    tables = {}
+    for table, keys in scenario.SCHEMA.items():
+        fields = {
+            k: value(s) for k, s in keys.items() if isinstance(s, scenario.Key) and s.only in (None, "sphere")
+        }
+        if table == "component":
+            fields["type"] = st.just("sphere")
+        if table == "path":
+            fields["strategy"] = st.sampled_from(["rings", "meridians"])
+        tables[table] = st.fixed_dictionaries(fields)
+    return st.fixed_dictionaries(tables)
+
+
+@settings(max_examples=150, deadline=None)
+@given(data=scenario_values())
+def test_scenario_files_round_trip_through_the_loader(data):
+    try:
+        resolved = scenario.validate(data)
+    except ScenarioError:
+        return  # a cross-field rule (e.g. stand-off outside the depth of field) rejects the draw
+    assert scenario.parse(scenario.to_toml(resolved)) == resolved
+
+
+# A fuzz of the loader: arbitrary TOML-shaped documents from the schema's own names plus noise.
+NAMES = sorted({name for keys in scenario.SCHEMA.values() for name in keys} | set(scenario.SCHEMA))
+leaf = (
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**63), 2**63 - 1)
+    | st.floats()
+    | st.text(max_size=12)
+    | st.sampled_from(["sphere", "mesh", "rings", "raster", "waypoints", "both", "mm", "parts/hub.stl"])
+)
+toml_values = st.recursive(
+    leaf,
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.sampled_from(NAMES), inner, max_size=4),
+    max_leaves=12,
+)
+documents = st.dictionaries(st.sampled_from(NAMES) | st.text(max_size=6), toml_values, max_size=6)
+
+
+@settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(document=documents)
+def test_fuzz_validate_raises_only_scenario_errors(document):
+    try:
+        scenario.validate(document)
+    except ScenarioError as error:
+        assert "\n" not in str(error)
+
+
+@settings(max_examples=1500, deadline=None)
+@given(text=st.text(max_size=200) | st.binary(max_size=200).map(lambda b: b.decode("latin-1")))
+def test_fuzz_parse_raises_only_scenario_errors(text):
+    try:
+        scenario.parse(text)
+    except ScenarioError as error:
+        assert "\n" not in str(error)
+    except tomllib.TOMLDecodeError:  # pragma: no cover - must not escape parse()
+        raise
