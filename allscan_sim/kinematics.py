@@ -146,9 +146,9 @@ def tool_offset(frame: Frame, *, standoff: float = STANDOFF) -> float:
     raise ValueError(f"frame: unknown frame {frame!r}; valid choices: {', '.join(FRAMES)}")
 
 
-def _dh_transforms(theta: np.ndarray, joints: slice | np.ndarray) -> np.ndarray:
-    """DH link transforms for ``theta`` (..., k) of the joints selected by ``joints``: (..., k, 4, 4)."""
-    d, a, alpha = DH.d[joints], DH.a[joints], DH.alpha[joints]
+def _dh_transforms(theta: np.ndarray) -> np.ndarray:
+    """The DH link transforms T_1..T_6 for ``theta`` = theta0 + q (..., 6): (..., 6, 4, 4)."""
+    d, a, alpha = DH.d, DH.a, DH.alpha
     ct, st = np.cos(theta), np.sin(theta)
     ca, sa = np.cos(alpha), np.sin(alpha)
     out = np.zeros((*theta.shape, 4, 4))
@@ -159,18 +159,11 @@ def _dh_transforms(theta: np.ndarray, joints: slice | np.ndarray) -> np.ndarray:
     return out
 
 
-def _chain(links: np.ndarray) -> np.ndarray:
-    """Product of the link transforms (..., k, 4, 4) along axis -3."""
-    result = links[..., 0, :, :]
-    for i in range(1, links.shape[-3]):
-        result = result @ links[..., i, :, :]
-    return result
-
-
 def link_frames(q) -> np.ndarray:
-    """World poses of DH frames 0..6 for ``q`` (..., 6): (..., 7, 4, 4), frame 6 = flange."""
+    """World poses of DH frames 0..6 for ``q`` (..., 6): (..., 7, 4, 4), frame 6 = flange: the
+    product of the DH link transforms, term by term (``fk`` is its closed form)."""
     q = np.asarray(q, dtype=float)
-    links = _dh_transforms(q + DH.theta0, slice(None))
+    links = _dh_transforms(q + DH.theta0)
     frames = np.empty((*q.shape[:-1], 7, 4, 4))
     frames[..., 0, :, :] = np.eye(4)
     for i in range(6):
@@ -186,10 +179,38 @@ def fk(q, frame: Frame = "flange", *, standoff: float = STANDOFF) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     if q.shape[-1:] != (6,):
         raise ValueError(f"q: expected shape (6,) or (N, 6), got {q.shape}")
-    pose = _chain(_dh_transforms(q + DH.theta0, slice(None)))
-    offset = tool_offset(frame, standoff=standoff)
-    if offset:
-        pose[..., :3, 3] += offset * pose[..., :3, 2]
+    # Closed form of the DH chain (docs/kinematics.md; tests compare it with the product of the
+    # link transforms): frame 3 from q1 and the forearm's elevation phi = q3 - q2, the wrist as
+    # R_36 = Rz(q4) Ry(q5) Rz(q6) Ry(pi), the wrist centre from the arm plane.
+    q1, q2, q3, q4, q5, q6 = np.moveaxis(q, -1, 0)
+    c1, s1 = np.cos(q1), np.sin(q1)
+    phi = q3 - q2
+    cphi, sphi = np.cos(phi), np.sin(phi)
+    zero = np.zeros_like(q1)
+    x3 = np.stack([sphi * c1, sphi * s1, -cphi], axis=-1)
+    y3 = np.stack([s1, -c1, zero], axis=-1)
+    z3 = np.stack([-cphi * c1, -cphi * s1, -sphi], axis=-1)
+    c4, s4, c5, s5, c6, s6 = np.cos(q4), np.sin(q4), np.cos(q5), np.sin(q5), np.cos(q6), np.sin(q6)
+    # Columns of Rz(q4) Ry(q5) Rz(q6), then Ry(pi) negates the first and third.
+    m = np.empty((*q1.shape, 3, 3))
+    m[..., 0, 0] = -(c4 * c5 * c6 - s4 * s6)
+    m[..., 1, 0] = -(s4 * c5 * c6 + c4 * s6)
+    m[..., 2, 0] = s5 * c6
+    m[..., 0, 1] = -c4 * c5 * s6 - s4 * c6
+    m[..., 1, 1] = -s4 * c5 * s6 + c4 * c6
+    m[..., 2, 1] = s5 * s6
+    m[..., 0, 2] = -c4 * s5
+    m[..., 1, 2] = -s4 * s5
+    m[..., 2, 2] = -c5
+    pose = np.zeros((*q1.shape, 4, 4))
+    basis = np.stack([x3, y3, z3], axis=-1)  # R_03, columns x3 y3 z3
+    pose[..., :3, :3] = basis @ m
+    d1, a1, a2, a3, d4, d6 = DH.d[0], DH.a[0], DH.a[1], DH.a[2], DH.d[3], DH.d[5]
+    radial = a1 + a2 * np.sin(q2) + a3 * sphi - d4 * cphi
+    height = d1 + a2 * np.cos(q2) - a3 * cphi - d4 * sphi
+    wrist = np.stack([radial * c1, radial * s1, height], axis=-1)
+    pose[..., :3, 3] = wrist + (tool_offset(frame, standoff=standoff) - d6) * pose[..., :3, 2]
+    pose[..., 3, 3] = 1.0
     return pose
 
 

@@ -26,6 +26,15 @@ def test_home_pose_matches_thesis_eq_57_to_59():
         np.testing.assert_allclose(pose[:3, :3], expected, atol=1e-15)
 
 
+def test_closed_form_fk_equals_the_product_of_the_dh_link_transforms(rng):
+    q = random_joints(rng, 2000)
+    chain = k.link_frames(q)[:, 6]
+    np.testing.assert_allclose(k.fk(q, "flange"), chain, atol=1e-14)
+    beam = chain.copy()
+    beam[:, :3, 3] += (k.SCANNER_LENGTH + k.STANDOFF) * chain[:, :3, 2]
+    np.testing.assert_allclose(k.fk(q, "beam"), beam, atol=1e-14)
+
+
 def test_figure_21_pose_points_the_beam_straight_down():
     q = np.array([0.0, 0.0, 0.0, 0.0, -90.0, 0.0]) * DEG
     beam = k.fk(q, "beam")
