@@ -168,7 +168,7 @@ def raster(
     uu = np.where(flip, uu[:, ::-1], uu)
     xy = uu[..., None] * d + vv[..., None] * e
     origins = xy.reshape(-1, 3) + np.array([0.0, 0.0, height])
-    points, normals, hit = _project_down(surface, origins)
+    points, normals, hit = project_down(surface, origins)
     hit = hit.reshape(lanes, -1)
     lane_dir = np.where(flip, -1.0, 1.0)[..., None] * d  # (lanes, 1, 3)
     travel_all = np.broadcast_to(lane_dir, (*hit.shape, 3)).reshape(-1, 3)
@@ -182,7 +182,7 @@ def raster(
     return Waypoints(points[flat_hit], normals[flat_hit], travel, passes)
 
 
-def _project_down(surface: Sphere | MeshSurface, origins: np.ndarray):
+def project_down(surface: Sphere | MeshSurface, origins: np.ndarray):
     """First surface hits of rays straight down from ``origins`` (N, 3): (points, normals, hit)."""
     down = np.array([0.0, 0.0, -1.0])
     points = np.full_like(origins, np.nan)

@@ -438,3 +438,11 @@ def _log_part(rec: rr.RecordingStream, run: Run) -> None:
             [len(mesh.vertices)] * len(keys)
         ),
     )
+
+
+def write_episode_recording(path: Path, env) -> None:
+    """Write the recording of the current episode of ``env`` (an ``allscan_sim.env.ScanEnv`` made
+    with ``log=True``; ``keep_hits=True`` adds the laser lines) to ``path``: the episode as a Run
+    (``ScanEnv.episode_run``: each step's path as waypoints, its frames, cloud and metrics),
+    recorded exactly as a scenario run is."""
+    write_recording(path, env.episode_run())

@@ -579,15 +579,29 @@ def bench_parallel(frame_factor: int, repeat: int) -> str:
     )
 
 
+def bench_env(steps: int, repeat: int) -> str:
+    """Cost of one step of the dm_env planning environment (scripts/plan_baselines.py --bench)."""
+    from plan_baselines import bench as env_bench  # scripts/ is on sys.path when this script runs
+
+    return (
+        f"## Planning environment: one `ScanEnv.step` ({steps} random steps per mode from target cells; "
+        "passes 10-30 cm), default scanner\n\n"
+        + env_bench(None, steps, 0)
+        + "\n\nTarget: under 20 ms per step "
+        "(a view step). A pass step costs its frames, about 0.8 ms each, as the fixed-path scan does.\n"
+    )
+
+
 SECTIONS: dict[str, Callable[[int, int], str]] = {
     "kinematics": bench_kinematics,
     "rays": bench_rays,
     "end_to_end": bench_end_to_end,
     "parallel": bench_parallel,
     "scaling": bench_scaling,
+    "env": bench_env,
 }
-FULL_SIZES = {"kinematics": 100_000, "rays": 300, "end_to_end": 200, "parallel": 8, "scaling": 1}
-QUICK_SIZES = {"kinematics": 100, "rays": 4, "end_to_end": 10, "parallel": 1, "scaling": 0}
+FULL_SIZES = {"kinematics": 100_000, "rays": 300, "end_to_end": 200, "parallel": 8, "scaling": 1, "env": 300}
+QUICK_SIZES = {"kinematics": 100, "rays": 4, "end_to_end": 10, "parallel": 1, "scaling": 0, "env": 5}
 
 
 def main(argv: list[str] | None = None) -> int:

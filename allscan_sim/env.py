@@ -1,0 +1,709 @@
+"""A ``dm_env`` environment for scan planning: a planner or a learning agent drives the scanner
+view by view (or pass by pass) and is told what each move bought.
+
+One step (``ScanEnv.step``):
+
+1. **Move** — from the current joints to the requested view: the beam point on the part's surface
+   given in the surface's own coordinates, the nominal pose there (approach = -normal) tilted and
+   rolled by the action. IK picks the solution nearest the current joints; the move is a
+   joint-interpolated link at the joint speed limits with the laser off (as between the passes of
+   a fixed path, ``simulate.solve_frames``), checked for contacts at every frame.
+2. **Scan** — mode ``"view"``: one frame at the view. Mode ``"pass"``: a sweep of ``length`` m
+   along the surface in the action's ``direction`` at the scenario's scan speed, one frame every
+   ``speed / frame_rate`` (a pass of length 0 is a single view). The stripe lies across the travel
+   direction (before the roll). Every frame is ray cast (``scanner.RayCaster``) and checked for
+   contacts.
+3. **Verdict** — if any frame of the move or the sweep has no IK solution within the joint
+   limits (or, on a mesh, misses the part) or is in contact, the whole step is refused: the robot
+   stays where it was, no time passes, and the reward is ``-penalty``.
+
+Surface coordinates and directions:
+
+- sphere: ``(u, v) = (alpha, beta)`` of the thesis's parametrisation (Eq. 60-61). Directions
+  are angles in the tangent plane from ``e_alpha`` (increasing alpha, east) towards ``e_beta``
+  (increasing beta, away from the pole): 0 follows a ring eastwards, pi/2 runs down a meridian.
+  A pass is the great-circle arc (the surface's straight line, a geodesic) from the view.
+- mesh: ``(u, v) = (x, y)`` in the world (robot base) frame, the beam point being the part's
+  topmost surface point there (a vertical projection, as the raster path's). A direction is a
+  heading in the world xy plane from +x, and a pass is the vertical projection of that straight
+  xy line onto the part, ``length`` measured along the surface.
+
+The tilt rotates the nominal pose by ``tilt`` about the tangent axis at ``tilt_direction`` from
+the stripe axis, about the beam point (``paths.tool_poses``), the roll turns it about the
+approach. Actions outside the bounds of ``action_spec()`` are clipped to them.
+
+Reward: newly covered target area (m², cells reaching ``min_points_per_cell`` accepted points
+during the step) minus ``time_cost`` (m² per second) times the step's seconds (move and scan);
+a refused step gives ``-penalty`` (m²). Episodes end (``LAST``) when the coverage reaches
+``coverage_goal`` (a termination: discount 0), or when the time budget or the step limit is used
+up (a truncation: discount 1). Stepping after ``LAST`` starts a new episode (dm_env's contract).
+
+Determinism: the noise of a frame is keyed by (scanner seed, frame index) and the environment
+numbers the frames it executes from 0 at every reset, so the same actions from a reset give the
+same observations and rewards; refused steps execute no frames. ``preview(action)`` simulates a
+step without committing it and gives exactly the reward ``step(action)`` would.
+"""
+
+from __future__ import annotations
+
+import copy
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import dm_env
+import mujoco
+import numpy as np
+from dm_env import specs
+
+from . import coverage, kinematics
+from .cell import Cell
+from .cloud import CloudWriter, open_cloud, records
+from .paths import Orientations, Waypoints, project_down, tool_poses
+from .runner import HIT_STRIDE, Run
+from .scanner import REJECT_REASONS, RayCaster
+from .scenario import Scenario
+from .simulate import (
+    START_JOINTS,
+    WAYPOINT_STATUSES,
+    FramePoses,
+    FrameScans,
+    ScanResult,
+    Trajectory,
+    WaypointPlan,
+    contacts,
+    plan_waypoints,
+    solve_frames,
+)
+from .surfaces import MeshSurface, Sphere
+
+MODES = ("view", "pass")
+VIEW_ACTION = ("u", "v", "tilt", "tilt_direction", "roll")
+PASS_ACTION = (*VIEW_ACTION, "direction", "length")
+# Status of the last step (observation "move_status").
+MOVE_STATUSES = ("ok", "unreachable", "collision")
+TIME_COST = 1e-4  # m² per second of robot time: 1 cm² of coverage is worth one second
+PENALTY = 1e-3  # m², a refused (unreachable or colliding) move: 10 s of time cost
+TIME_BUDGET = 300.0  # s of simulated time per episode (the default scenario's rings take 48.6 s)
+MAX_STEPS = 1000
+MAX_PASS_LENGTH = 1.0  # m
+
+
+# -- surface charts: coordinates -> points, normals, travel directions ------------------------
+class _SphereChart:
+    """(alpha, beta) on a sphere; passes along great circles."""
+
+    def __init__(self, sphere: Sphere):
+        self.sphere = sphere
+
+    def basis(self, u: float, v: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(normal, e_alpha, e_beta) at (u, v) = (alpha, beta)."""
+        ca, sa, cb, sb = np.cos(u), np.sin(u), np.cos(v), np.sin(v)
+        normal = np.array([ca * sb, sa * sb, cb])
+        return normal, np.array([-sa, ca, 0.0]), np.array([ca * cb, sa * cb, -sb])
+
+    def sweep(self, u, v, direction, distances):
+        """Points, normals, travel (N, 3) at arc ``distances`` (N,) along the great circle."""
+        n0, e_u, e_v = self.basis(u, v)
+        t0 = np.cos(direction) * e_u + np.sin(direction) * e_v
+        phi = (np.asarray(distances) / self.sphere.radius)[:, None]
+        normals = np.cos(phi) * n0 + np.sin(phi) * t0
+        travel = np.cos(phi) * t0 - np.sin(phi) * n0
+        return self.sphere.center + self.sphere.radius * normals, normals, travel
+
+    def coordinates(self, points: np.ndarray) -> np.ndarray:
+        alpha, beta = self.sphere.angles(points)
+        return np.stack([alpha, beta], axis=-1)
+
+    def heading(self, a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+        """(direction, arc length) of the great circle from surface point a to b."""
+        (u, v), n = self.coordinates(a), (a - self.sphere.center) / self.sphere.radius
+        _, e_u, e_v = self.basis(u, v)
+        m = (b - self.sphere.center) / self.sphere.radius
+        t = m - (m @ n) * n
+        angle = float(np.arctan2(np.linalg.norm(t), m @ n))
+        return float(np.arctan2(t @ e_v, t @ e_u)), angle * self.sphere.radius
+
+
+class _MeshChart:
+    """(x, y) in the world, projected down onto the part; passes are projected xy lines."""
+
+    def __init__(self, mesh: MeshSurface, spacing: float):
+        self.surface, self.spacing = mesh, spacing
+        self.top = float(mesh.mesh.bounds[1, 2]) + 1.0
+
+    def _project(self, xy: np.ndarray):
+        origins = np.c_[xy, np.full(len(xy), self.top)]
+        points, normals, hit = project_down(self.surface, origins)
+        return points, normals, hit
+
+    @staticmethod
+    def _travel(normals: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        t = heading - (normals @ heading)[:, None] * normals
+        length = np.linalg.norm(t, axis=1, keepdims=True)
+        fallback = np.cross(normals, [0.0, 0.0, 1.0]) + 1e-12
+        t = np.where(length > 1e-9, t / np.maximum(length, 1e-300), fallback)
+        return t / np.linalg.norm(t, axis=1, keepdims=True)
+
+    def sweep(self, u, v, direction, distances):
+        """Points, normals, travel (N, 3) at arc ``distances`` (N,) along the projected xy line;
+        None where the line leaves the part."""
+        heading = np.array([np.cos(direction), np.sin(direction), 0.0])
+        distances = np.asarray(distances)
+        length = float(distances[-1])
+        # Fine xy samples over the horizontal length (an upper bound of the arc length needed).
+        t = np.linspace(0.0, length, max(2, int(np.ceil(length / (0.25 * self.spacing))) + 1))
+        points, _, hit = self._project(np.array([u, v]) + t[:, None] * heading[:2])
+        if not hit.all():
+            return None
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+        xy = np.array([u, v]) + np.interp(distances, arc, t)[:, None] * heading[:2]
+        points, normals, hit = self._project(xy)
+        if not hit.all():
+            return None
+        return points, normals, self._travel(normals, heading)
+
+    def coordinates(self, points: np.ndarray) -> np.ndarray:
+        return np.asarray(points)[..., :2].copy()
+
+    def heading(self, a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+        d = b - a
+        return float(np.arctan2(d[1], d[0])), float(np.linalg.norm(d))
+
+
+# -- results of a step -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class StepPreview:
+    """What a step did (``ScanEnv.last``) or would do (``ScanEnv.preview``).
+
+    ``status`` is one of MOVE_STATUSES; ``reason`` says why a move was refused ('workspace' or
+    'joint_limits' for IK, 'off_part' for a mesh view off the part, 'body/body' for a contact)."""
+
+    reward: float
+    status: str
+    reason: str
+    new_area: float  # m² newly covered
+    coverage: float  # coverage fraction after the step
+    seconds: float  # simulated time of the step (move + scan); 0 if refused
+    move_seconds: float  # of which the link move
+    frames: int  # frames executed (link + scan)
+    scan_frames: int
+    points: int  # accepted points of the step
+
+
+@dataclass
+class _Simulated:
+    """A simulated step with everything needed to commit it."""
+
+    preview: StepPreview
+    action: np.ndarray
+    path: tuple[np.ndarray, np.ndarray, np.ndarray]  # points, normals, travel of the scan frames
+    trajectory: Trajectory | None = None
+    counts: np.ndarray | None = None
+    cloud: list | None = None  # per scan frame: records
+    accepted: np.ndarray | None = None  # (frames,) per executed frame
+    rejected: np.ndarray | None = None  # (frames, reasons)
+    hits: dict | None = None
+    rays: int = 0
+    start_time: float = 0.0  # episode time at which the step began (set on commit)
+
+
+# -- the environment ---------------------------------------------------------------------------
+class ScanEnv(dm_env.Environment):
+    """The scan cell of a scenario as a ``dm_env.Environment`` (see the module docstring).
+
+    Args:
+        scenario: a :class:`Scenario`, a scenario file, or None for the embedded default.
+        mode: ``"view"`` (action: ``VIEW_ACTION``) or ``"pass"`` (``PASS_ACTION``).
+        seed: overrides ``scanner.seed`` (the noise seed).
+        coverage_goal: the episode terminates at this coverage (None: the scenario's
+            ``checks.min_coverage``; 1.0: only at full coverage).
+        time_budget: simulated seconds per episode; max_steps: steps per episode.
+        time_cost: m² per second subtracted from the reward; penalty: m², a refused move.
+        max_pass_length: m, the upper bound of a pass's length.
+        log: keep the episode's frames and points, for ``episode_run`` (recording, outputs).
+        keep_hits: also keep every 8th laser hit per line and frame (the recording's laser lines).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario | str | Path | None = None,
+        *,
+        mode: str = "pass",
+        seed: int | None = None,
+        coverage_goal: float | None = None,
+        time_budget: float = TIME_BUDGET,
+        max_steps: int = MAX_STEPS,
+        time_cost: float = TIME_COST,
+        penalty: float = PENALTY,
+        max_pass_length: float = MAX_PASS_LENGTH,
+        log: bool = True,
+        keep_hits: bool = False,
+    ):
+        if mode not in MODES:
+            raise ValueError(f"mode: {mode!r} is not one of {', '.join(MODES)}")
+        if not isinstance(scenario, Scenario):
+            scenario = Scenario.load(scenario, seed=seed)
+        elif seed is not None:
+            if not 0 <= int(seed) < 2**63:
+                raise ValueError(f"seed: {seed} must be in [0, 2**63)")
+            data = copy.deepcopy(scenario.data)
+            data["scanner"]["seed"] = int(seed)
+            scenario = Scenario(data, scenario.base_dir, scenario.name)
+        for name, value in (("time_budget", time_budget), ("max_pass_length", max_pass_length)):
+            if not value > 0:
+                raise ValueError(f"{name}: {value} must be > 0")
+        if max_steps < 1:
+            raise ValueError(f"max_steps: {max_steps} must be >= 1")
+        self.scenario, self.mode = scenario, mode
+        self.surface = scenario.surface()
+        self.scanner = scenario.scanner()
+        self.target = scenario.target(self.surface)
+        self.cell = Cell.with_part(
+            self.surface, standoff=self.scanner.standoff, camera_offsets=self.scanner.camera_offsets()
+        )
+        self.caster = RayCaster(self.cell, self.scanner)
+        self.speed = scenario.speed
+        self.frame_spacing = self.speed / self.scanner.frame_rate  # m between scan frames of a pass
+        self.need = scenario.min_points_per_cell
+        self.coverage_goal = scenario.checks().min_coverage if coverage_goal is None else float(coverage_goal)
+        self.time_budget, self.max_steps = float(time_budget), int(max_steps)
+        self.time_cost, self.penalty = float(time_cost), float(penalty)
+        self.log, self.keep_hits = log, keep_hits
+        if isinstance(self.surface, Sphere):
+            self.chart = _SphereChart(self.surface)
+        else:
+            self.chart = _MeshChart(self.surface, self.frame_spacing)
+        self.cell_coordinates = self.chart.coordinates(self.target.centers)  # (M, 2) in (u, v)
+        self.cell_areas = self.target.areas.copy()  # (M,) m²
+        self._action_spec = self._make_action_spec(max_pass_length)
+        self._lower, self._upper = self._action_spec.minimum, self._action_spec.maximum
+        self._observation_spec = self._make_observation_spec()
+        self._reset_state()
+        self._fresh = True  # the next step() is a reset()
+
+    # -- specs -----------------------------------------------------------------------------
+    def _make_action_spec(self, max_pass_length: float) -> specs.BoundedArray:
+        margin_m = 0.5 * self.scanner.swath_width
+        if isinstance(self.surface, Sphere):
+            beta = self.cell_coordinates[:, 1]
+            margin = margin_m / self.surface.radius
+            lo_uv = [0.0, max(0.0, float(beta.min()) - margin)]
+            hi_uv = [2.0 * np.pi, min(np.pi, float(beta.max()) + margin)]
+        else:
+            xy = self.cell_coordinates
+            lo_uv, hi_uv = list(xy.min(axis=0) - margin_m), list(xy.max(axis=0) + margin_m)
+        lo = [*lo_uv, 0.0, -np.pi, -np.pi]
+        hi = [*hi_uv, self.scenario.max_tilt, np.pi, np.pi]
+        names = VIEW_ACTION
+        if self.mode == "pass":
+            lo, hi, names = [*lo, -np.pi, 0.0], [*hi, np.pi, max_pass_length], PASS_ACTION
+        return specs.BoundedArray(
+            (len(names),), np.float64, np.array(lo), np.array(hi), name="action: " + ", ".join(names)
+        )
+
+    def _make_observation_spec(self) -> dict[str, specs.Array]:
+        m, r = len(self.target), len(REJECT_REASONS)
+        return {
+            "joints": specs.Array((6,), np.float64, "joints"),
+            "scanner_pose": specs.Array((7,), np.float64, "scanner_pose"),
+            "coverage_map": specs.BoundedArray((m,), np.float32, 0.0, 1.0, "coverage_map"),
+            "coverage": specs.BoundedArray((), np.float64, 0.0, 1.0, "coverage"),
+            "frame_points": specs.Array((), np.int64, "frame_points"),
+            "frame_rejected": specs.Array((r,), np.int64, "frame_rejected"),
+            "step_points": specs.Array((), np.int64, "step_points"),
+            "step_rejected": specs.Array((r,), np.int64, "step_rejected"),
+            "time": specs.Array((), np.float64, "time"),
+            "move_status": specs.BoundedArray((), np.int32, 0, len(MOVE_STATUSES) - 1, "move_status"),
+        }
+
+    def action_spec(self) -> specs.BoundedArray:
+        """(5,) in mode "view": u, v, tilt, tilt_direction, roll; (7,) in mode "pass": the same
+        plus direction and length. Radians and metres; (u, v) as in the module docstring
+        (sphere: alpha in [0, 2 pi], beta over the target's polar range widened by half a swath;
+        mesh: x, y over the target's extent widened by half a swath); tilt in [0, max_tilt]
+        (the scenario's ``path.max_tilt_deg``); angles in [-pi, pi]; length in [0, max_pass_length]."""
+        return self._action_spec
+
+    def observation_spec(self) -> dict[str, specs.Array]:
+        """joints (6,) rad, DH convention; scanner_pose (7,) world_from_scanner as position (m)
+        and unit quaternion (w, x, y, z); coverage_map (M,) float32 per target cell
+        min(points / min_points_per_cell, 1) (1: covered; cells as ``cell_coordinates``);
+        coverage () covered area fraction; frame_points () and frame_rejected (5,) the accepted
+        points and rejected rays (by ``scanner.REJECT_REASONS``) of the last frame the last step
+        scanned; step_points, step_rejected the same summed over the last step's frames;
+        time () simulated seconds since the reset; move_status () index into MOVE_STATUSES."""
+        return self._observation_spec
+
+    def reward_spec(self) -> specs.Array:
+        return specs.Array((), np.float64, "reward")
+
+    def discount_spec(self) -> specs.BoundedArray:
+        return specs.BoundedArray((), np.float64, 0.0, 1.0, "discount")
+
+    # -- state -----------------------------------------------------------------------------
+    def _reset_state(self) -> None:
+        self.q = START_JOINTS.copy()
+        self.counts = np.zeros(len(self.target), dtype=np.int64)
+        self.time = 0.0
+        self.frame = 0  # index of the next frame executed (keys its noise)
+        self.steps = self.points = 0
+        self.unreachable_moves = self.collision_moves = 0
+        self.travel_time = 0.0
+        self.last: StepPreview | None = None
+        self._frame_points, self._frame_rejected = 0, np.zeros(len(REJECT_REASONS), np.int64)
+        self._step_points, self._step_rejected = 0, np.zeros(len(REJECT_REASONS), np.int64)
+        self._status = 0
+        self._episode: list[_Simulated] = []
+        self._wall = 0.0
+
+    @property
+    def coverage(self) -> float:
+        return coverage.coverage_fraction(self.target, self.counts, self.need)
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        pose = kinematics.fk(self.q, "scanner")
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, pose[:3, :3].ravel())
+        return {
+            "joints": self.q.astype(np.float64),
+            "scanner_pose": np.concatenate([pose[:3, 3], quat]),
+            "coverage_map": np.minimum(self.counts / self.need, 1.0).astype(np.float32),
+            "coverage": np.float64(min(self.coverage, 1.0)),
+            "frame_points": np.int64(self._frame_points),
+            "frame_rejected": self._frame_rejected.copy(),
+            "step_points": np.int64(self._step_points),
+            "step_rejected": self._step_rejected.copy(),
+            "time": np.float64(self.time),
+            "move_status": np.int32(self._status),
+        }
+
+    def reset(self) -> dm_env.TimeStep:
+        self._reset_state()
+        self._fresh = False
+        return dm_env.restart(self._observation())
+
+    def step(self, action) -> dm_env.TimeStep:
+        if self._fresh:
+            return self.reset()
+        t0 = time.perf_counter()
+        simulated = self._simulate(action)
+        self._commit(simulated)
+        self._wall += time.perf_counter() - t0
+        reward, obs = np.float64(simulated.preview.reward), self._observation()
+        if self.coverage >= self.coverage_goal:
+            self._fresh = True
+            return dm_env.termination(reward, obs)
+        if self.time >= self.time_budget or self.steps >= self.max_steps:
+            self._fresh = True
+            return dm_env.truncation(reward, obs)
+        return dm_env.transition(reward, obs)
+
+    def preview(self, action) -> StepPreview:
+        """What ``step(action)`` would do from the current state, without doing it (the same
+        frames, noise and reward); the environment's state is left as it was."""
+        return self._simulate(action, keep=False).preview
+
+    def reachable(self, action) -> bool:
+        """Whether every frame of ``action`` (its view and, for a pass, its sweep) has an IK
+        solution within the joint limits (on a mesh: lies on the part). Independent of the state:
+        no link move, no contacts, no scan; ``preview`` tells the rest."""
+        poses = self._poses(self._action(action))[1]
+        if poses is None:
+            return False
+        solutions = kinematics.ik(poses, "beam", standoff=self.scanner.standoff)
+        return bool(kinematics.solutions_within_limits(solutions)[1].any(axis=-1).all())
+
+    def close(self) -> None:
+        self._episode = []
+
+    # -- simulation ------------------------------------------------------------------------
+    def _action(self, action) -> np.ndarray:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != self._action_spec.shape:
+            raise ValueError(
+                f"action: shape {a.shape}, expected {self._action_spec.shape} ({self.mode} mode)"
+            )
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action: {a} is not finite")
+        return np.clip(a, self._lower, self._upper)
+
+    def _refused(self, a, status: str, reason: str, path) -> _Simulated:
+        preview = StepPreview(-self.penalty, status, reason, 0.0, self.coverage, 0.0, 0.0, 0, 0, 0)
+        return _Simulated(preview, a, path)
+
+    def _poses(self, a: np.ndarray):
+        """(distances (F,), world_from_beam (F, 4, 4) or None off a mesh part, path) of an action."""
+        u, v, tilt, tilt_direction, roll = a[:5]
+        direction, length = (a[5], a[6]) if self.mode == "pass" else (0.0, 0.0)
+        distances = np.arange(0.0, length + 1e-9, self.frame_spacing)
+        path = self.chart.sweep(u, v, direction, distances)
+        if path is None:
+            return distances, None, None
+        return distances, tool_poses(*path, tilt, tilt_direction, roll), path
+
+    def _simulate(self, action, *, keep: bool = True) -> _Simulated:
+        a = self._action(action)
+        distances, poses, path = self._poses(a)
+        if poses is None:
+            return self._refused(a, "unreachable", "off_part", None)
+        standoff = self.scanner.standoff
+        frames = FramePoses(poses, np.zeros(len(poses), int), np.zeros(len(poses), int), distances)
+        tr = solve_frames(
+            frames, standoff=standoff, speed=self.speed, frame_rate=self.scanner.frame_rate, q_start=self.q
+        )
+        scan_idx = np.flatnonzero(tr.scanning)
+        if len(scan_idx) < len(poses) or not tr.reachable.all():
+            exists = np.isfinite(kinematics.ik(poses, "beam", standoff=standoff)[..., 0]).any(axis=-1)
+            return self._refused(a, "unreachable", "joint_limits" if exists.all() else "workspace", path)
+        n = len(tr.q)
+        accepted = np.zeros(n, np.int64)
+        rejected = np.zeros((n, len(REJECT_REASONS)), np.int64)
+        points, cloud, hits, rays0 = [], [], {}, self.caster.rays_cast
+        for k in range(n):
+            self.cell.set_joints(tr.q[k])
+            found = contacts(self.cell)
+            if found:
+                return self._refused(a, "collision", "/".join(found[0][:2]), path)
+            if not tr.scanning[k]:
+                continue
+            scan = self.caster.scan(self.frame + k)
+            accepted[k] = len(scan.points)
+            rejected[k] = [scan.rejected[r] for r in REJECT_REASONS]
+            points.append(scan.points)
+            if keep and self.log:
+                cloud.append(
+                    records(scan.points, scan.normals, scan.incidence, scan.standoff_error, self.frame + k)
+                )
+                if self.keep_hits:
+                    per_line = scan.hits.reshape(self.scanner.lines, self.scanner.points_per_line, 3)
+                    hits[self.frame + k] = per_line[:, ::HIT_STRIDE].astype(np.float32)
+        cells = self.target.locate(np.concatenate(points))
+        counts = self.counts + np.bincount(cells[cells >= 0], minlength=len(self.target))
+        before, after = self.counts >= self.need, counts >= self.need
+        new_area = float(self.target.areas[after & ~before].sum())
+        seconds = float(tr.time[-1])
+        move_seconds = float(np.count_nonzero(~tr.scanning)) / self.scanner.frame_rate
+        preview = StepPreview(
+            reward=new_area - self.time_cost * seconds,
+            status="ok",
+            reason="",
+            new_area=new_area,
+            coverage=coverage.coverage_fraction(self.target, counts, self.need),
+            seconds=seconds,
+            move_seconds=move_seconds,
+            frames=n,
+            scan_frames=len(scan_idx),
+            points=int(accepted.sum()),
+        )
+        return _Simulated(
+            preview, a, path, tr, counts, cloud, accepted, rejected, hits, self.caster.rays_cast - rays0
+        )
+
+    def _commit(self, s: _Simulated) -> None:
+        self.steps += 1
+        self.last = s.preview
+        self._status = MOVE_STATUSES.index(s.preview.status)
+        s.start_time = self.time
+        if s.trajectory is None:
+            self.unreachable_moves += s.preview.status == "unreachable"
+            self.collision_moves += s.preview.status == "collision"
+            self._frame_points = self._step_points = 0
+            self._frame_rejected = np.zeros(len(REJECT_REASONS), np.int64)
+            self._step_rejected = self._frame_rejected.copy()
+        else:
+            tr = s.trajectory
+            last = np.flatnonzero(tr.scanning)[-1]
+            self._frame_points, self._frame_rejected = int(s.accepted[last]), s.rejected[last].copy()
+            self._step_points, self._step_rejected = int(s.accepted.sum()), s.rejected.sum(axis=0)
+            self.q = tr.q[-1].copy()
+            self.counts = s.counts
+            self.time += s.preview.seconds
+            self.travel_time += s.preview.move_seconds
+            self.frame += len(tr.q)
+            self.points += s.preview.points
+        if self.log:
+            s.counts = None  # the episode keeps the counts of the current state only
+            self._episode.append(s)
+
+    # -- the episode -----------------------------------------------------------------------
+    def summary(self) -> dict:
+        """The episode so far: coverage, times (s), steps and refused moves."""
+        return {
+            "coverage": self.coverage,
+            "covered_area_m2": float(self.target.areas[self.counts >= self.need].sum()),
+            "time_s": self.time,
+            "scan_time_s": self.time - self.travel_time,
+            "travel_time_s": self.travel_time,
+            "steps": self.steps,
+            "unreachable_moves": self.unreachable_moves,
+            "collision_moves": self.collision_moves,
+            "frames": self.frame,
+            "points": self.points,
+        }
+
+    def episode_run(self, workdir: Path | None = None) -> Run:
+        """The episode so far as a :class:`runner.Run` (needs ``log=True``), so that the run's
+        outputs and recording apply to it unchanged: ``runner.write_run`` (cloud.ply, joints.csv,
+        waypoints.csv, metrics.json, scan.rrd) and ``record.write_episode_recording``.
+
+        Waypoints are each step's path: its view and, for a pass, points every
+        ``path.waypoint_spacing_mm`` along the sweep, with the step's tilt and roll; their
+        ``pass`` is the step number and their status reached/tilted, or unreachable/collision
+        for a refused step (which executed no frames). A step that starts without a link move
+        continues the previous step's scanned run (the metrics' path length and scan time).
+        The cloud streams to ``workdir/cloud.bin`` (a temporary directory owned by the Run if
+        None)."""
+        if not self.log:
+            raise ValueError("episode_run: the environment was made with log=False")
+        owner = None
+        if workdir is None:
+            owner = tempfile.TemporaryDirectory(prefix="allscan-env-")
+            workdir = Path(owner.name)
+        spacing = self.scenario.data["path"]["waypoint_spacing_mm"] * 1e-3
+        every = max(1, round(spacing / self.frame_spacing))
+        wp_parts, orient, status, reason, pieces = [], [], [], [], []
+        first_wp, run = 0, -1
+        accepted, rejected, hits, rays = [], [], {}, 0
+        cloud_path = Path(workdir) / "cloud.bin"
+        writer = CloudWriter(cloud_path)
+        try:
+            for step, s in enumerate(self._episode):
+                a = s.action
+                if s.path is None:  # a mesh view off the part: the view's xy at the part's top
+                    points = np.array([[a[0], a[1], self.chart.top - 1.0]])
+                    path = (points, np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 0.0, 0.0]]))
+                else:
+                    path = s.path
+                count = len(path[0])
+                keep = np.unique(np.r_[np.arange(0, count, every), count - 1])
+                wp_parts.append((path[0][keep], path[1][keep], path[2][keep], np.full(len(keep), step)))
+                orient.append(np.tile(a[2:5], (len(keep), 1)))
+                name = ("tilted" if a[2] > 0 else "reached") if s.preview.status == "ok" else s.preview.status
+                code = WAYPOINT_STATUSES.index(name)
+                status.append(np.full(len(keep), code))
+                reason.append(
+                    np.full(len(keep), s.preview.reason if name == "unreachable" else "", dtype=object)
+                )
+                if s.trajectory is not None:
+                    tr = s.trajectory
+                    scanning = tr.scanning
+                    run += 1 if run < 0 or not scanning[0] else 0  # a step without a move continues the run
+                    nearest = np.searchsorted(keep, np.arange(len(tr.q)) - (len(tr.q) - count), side="left")
+                    waypoint = np.where(scanning, first_wp + np.minimum(nearest, len(keep) - 1), -1)
+                    pieces.append(
+                        (
+                            tr.q,
+                            s.start_time + tr.time,
+                            tr.slowdown,
+                            scanning,
+                            np.where(scanning, run, -1),
+                            waypoint,
+                            tr.beam,
+                        )
+                    )
+                    accepted.append(s.accepted)
+                    rejected.append(s.rejected)
+                    hits.update(s.hits or {})
+                    rays += s.rays
+                    for part in s.cloud:
+                        writer.append(part)
+                first_wp += len(keep)
+        finally:
+            writer.close()
+        parts = list(zip(*wp_parts, strict=True))
+        waypoints = Waypoints(*(np.concatenate(x) for x in parts))
+        o = np.concatenate(orient)
+        orientations = Orientations(o[:, 0], o[:, 1], o[:, 2])
+        status = np.concatenate(status)
+        choice = np.where(status == WAYPOINT_STATUSES.index("unreachable"), -1, np.arange(len(status)))
+        plan = WaypointPlan(orientations, choice, status, np.concatenate(reason).astype(str))
+        if pieces:
+            trajectory = Trajectory(*(np.concatenate(column) for column in zip(*pieces, strict=True)))
+            accepted, rejected = np.concatenate(accepted), np.concatenate(rejected)
+        else:
+            trajectory = Trajectory(
+                np.zeros((0, 6)), np.zeros(0), np.zeros(0), np.zeros(0, bool), np.zeros(0, int),
+                np.zeros(0, int), np.zeros((0, 4, 4)),
+            )  # fmt: skip
+            accepted, rejected = np.zeros(0, np.int64), np.zeros((0, len(REJECT_REASONS)), np.int64)
+        frames = len(trajectory.q)
+        scans = FrameScans(
+            np.arange(frames),
+            np.zeros(frames, bool),
+            [],
+            accepted,
+            rejected,
+            rays,
+            hits,
+            {"env_steps": self._wall},
+        )
+        result = ScanResult(
+            waypoints, plan, trajectory, scans, open_cloud(cloud_path), status, {"env_steps": self._wall}
+        )
+        point_cells = coverage.locate_cloud(self.target, result.cloud)
+        metrics = coverage.metrics(
+            result, self.target, point_cells, surface=self.surface, min_points_per_cell=self.need,
+            speed=self.speed, noise=self.scanner.noise, wall_time=self._wall,
+            point_label=self.scenario.describe_points(self.surface),
+        )  # fmt: skip
+        metrics["environment"] = self.summary()
+        checks = self.scenario.checks().evaluate(metrics)
+        return Run(
+            self.scenario, self.surface, self.target, self.cell, result, metrics, checks, cloud_path,
+            point_cells, owner,
+        )  # fmt: skip
+
+
+def path_actions(env: ScanEnv) -> np.ndarray:
+    """Pass actions (K, 7) that replay the fixed path of ``env``'s scenario (what ``allscan run``
+    scans): the scenario's waypoints with the orientations its planner chooses
+    (``simulate.plan_waypoints``, smallest feasible tilt), each scanned segment between two
+    consecutive waypoints as one pass from the first, with its tilt and roll, towards the
+    second. Where that orientation does not reach the whole segment (the fixed path turns the
+    scanner gradually to the next waypoint's orientation, and follows the ring, not its chord),
+    the pass takes the next waypoint's orientation, or else the nearest orientation of the
+    planner's search that does (``ScanEnv.reachable``). Segments the fixed path does not scan
+    (across passes, an unreachable end, a change of roll) are left out, as there. Needs ``mode="pass"``."""
+    if env.mode != "pass":
+        raise ValueError("path_actions: the environment must be in mode 'pass'")
+    scenario, scanner = env.scenario, env.scanner
+    waypoints = scenario.waypoints(env.surface, scanner, env.target)
+    plan = plan_waypoints(waypoints, Orientations.search(scenario.max_tilt), standoff=scanner.standoff)
+    reached, roll = plan.choice >= 0, plan.roll
+    ok = reached[:-1] & reached[1:] & (np.diff(waypoints.pass_index) == 0)
+    ok &= np.abs(np.diff(np.where(reached, roll, 0.0))) < 1e-9
+    actions, o = [], plan.orientations
+    for i in np.flatnonzero(ok):
+        a, b = waypoints.points[i], waypoints.points[i + 1]
+        u, v = env.chart.coordinates(a)
+        direction, length = env.chart.heading(a, b)
+        ends = list(dict.fromkeys((plan.choice[i], plan.choice[i + 1])))
+        fits = _first_reaching(env, [u, v, direction, length], o, ends)
+        if fits is None:  # the nearest other orientation of the search that reaches it all
+            vec = o.tilt[:, None] * np.c_[np.cos(o.tilt_direction), np.sin(o.tilt_direction)]
+            c = ends[0]
+            order = np.lexsort(
+                (np.linalg.norm(vec - vec[c], axis=1), o.tilt, np.abs(o.roll - o.roll[c]) > 1e-9)
+            )
+            fits = _first_reaching(env, [u, v, direction, length], o, order)
+        actions.append(fits if fits is not None else _pass_action(env, [u, v, direction, length], o, ends[0]))
+    return np.array(actions).reshape(-1, 7)
+
+
+def _pass_action(env: ScanEnv, where: list[float], o: Orientations, c: int) -> np.ndarray:
+    u, v, direction, length = where
+    spec = env.action_spec()
+    a = np.array(
+        [u, v, o.tilt[c], *kinematics.wrap_angle([o.tilt_direction[c], o.roll[c]]), direction, length]
+    )
+    return np.clip(a, spec.minimum, spec.maximum)
+
+
+def _first_reaching(env: ScanEnv, where: list[float], o: Orientations, choices) -> np.ndarray | None:
+    for c in choices:
+        a = _pass_action(env, where, o, c)
+        if env.reachable(a):
+            return a
+    return None
