@@ -38,6 +38,21 @@ DH_TABLE_MM_DEG: tuple[tuple[float, float, float, float], ...] = (
 SCANNER_LENGTH_MM = 393.6  # Table 2 row 7 (d_ls): flange to the scanner reference
 STANDOFF_MM = 400.0  # Table 2 row 8 (d_beam): scanner reference to the laser-line crossing
 
+# The same arm in the ortho-parallel (OPW) parametrisation of Brandstötter et al. 2014, as
+# opw_kinematics / py-opw-kinematics take it (mm; offsets in rad; sign corrections applied to
+# this module's DH angles). The tests and benchmarks cross-check against that implementation.
+OPW_PARAMETERS_MM = {
+    "a1": 305.0,
+    "a2": -250.0,
+    "b": 0.0,
+    "c1": 740.0,
+    "c2": 1075.0,
+    "c3": 1275.0,
+    "c4": 240.0,
+}
+OPW_OFFSETS = (0.0, 0.0, -np.pi / 2, 0.0, 0.0, np.pi)
+OPW_FLIP_AXES = (False, False, True, True, True, True)  # sign corrections (1, 1, -1, -1, -1, -1)
+
 SCANNER_LENGTH = SCANNER_LENGTH_MM / 1000.0  # m
 STANDOFF = STANDOFF_MM / 1000.0  # m
 

@@ -124,15 +124,7 @@ def opw_robot():
     import py_opw_kinematics as opw
 
     model = opw.KinematicModel(
-        a1=305.0,
-        a2=-250.0,
-        b=0.0,
-        c1=740.0,
-        c2=1075.0,
-        c3=1275.0,
-        c4=240.0,
-        offsets=(0.0, 0.0, -np.pi / 2, 0.0, 0.0, np.pi),
-        flip_axes=(False, False, True, True, True, True),
+        **kinematics.OPW_PARAMETERS_MM, offsets=kinematics.OPW_OFFSETS, flip_axes=kinematics.OPW_FLIP_AXES
     )
     return opw.Robot(model, degrees=False)
 

@@ -111,17 +111,7 @@ def test_agrees_with_py_opw_kinematics_on_all_branches(rng):
     opw = pytest.importorskip("py_opw_kinematics")
     from scipy.spatial.transform import RigidTransform
 
-    model = opw.KinematicModel(
-        a1=305.0,
-        a2=-250.0,
-        b=0.0,
-        c1=740.0,
-        c2=1075.0,
-        c3=1275.0,
-        c4=240.0,
-        offsets=(0.0, 0.0, -np.pi / 2, 0.0, 0.0, np.pi),  # radians, as degrees=False
-        flip_axes=(False, False, True, True, True, True),
-    )
+    model = opw.KinematicModel(**k.OPW_PARAMETERS_MM, offsets=k.OPW_OFFSETS, flip_axes=k.OPW_FLIP_AXES)
     robot = opw.Robot(model, degrees=False)
     q = random_joints(rng, 300)
     q = q[np.abs(np.sin(q[:, 4])) > 1e-3]
