@@ -69,8 +69,15 @@ Measured with cProfile / line_profiler on the default scenario (numbers from thi
 # -- helpers ---------------------------------------------------------------------------------
 
 
-def best_time(function: Callable[[], object], repeat: int) -> float:
-    """Minimum wall time (s) of ``repeat`` calls."""
+def met(ok: bool) -> str:
+    return "met" if ok else "**not met**"
+
+
+def best_time(function: Callable[[], object], repeat: int, *, warm_up: bool = False) -> float:
+    """Minimum wall time (s) of ``repeat`` calls (after one untimed call if ``warm_up``: lazy
+    acceleration structures are built on the first cast)."""
+    if warm_up:
+        function()
     times = []
     for _ in range(repeat):
         start = time.perf_counter()
@@ -309,13 +316,13 @@ def bench_rays(frame_count: int, repeat: int, subdivisions: int = 6) -> str:
     add(
         "primitive sphere",
         "allscan_sim / MuJoCo `mj_multiRay`",
-        best_time(lambda: mujoco_cast_frames(model, data, frames), repeat),
+        best_time(lambda: mujoco_cast_frames(model, data, frames), repeat, warm_up=True),
     )
     mesh_model, mesh_data = part_model(mesh)
     add(
         "mesh",
         "MuJoCo `mj_multiRay`",
-        best_time(lambda: mujoco_cast_frames(mesh_model, mesh_data, frames), repeat),
+        best_time(lambda: mujoco_cast_frames(mesh_model, mesh_data, frames), repeat, warm_up=True),
     )
     with multiprocessing.get_context("spawn").Pool(2) as pool:
         halves = [(subdivisions, frames[: len(frames) // 2]), (subdivisions, frames[len(frames) // 2 :])]
@@ -331,7 +338,9 @@ def bench_rays(frame_count: int, repeat: int, subdivisions: int = 6) -> str:
             "mesh",
             "Embree via trimesh, all rays in one call",
             best_time(
-                lambda: intersector.intersects_location(origins, directions, multiple_hits=False), repeat
+                lambda: intersector.intersects_location(origins, directions, multiple_hits=False),
+                repeat,
+                warm_up=True,
             ),
         )
         ours = embree.MeshIntersector(mesh.vertices, mesh.faces, mesh.face_normals)
@@ -344,7 +353,7 @@ def bench_rays(frame_count: int, repeat: int, subdivisions: int = 6) -> str:
         add(
             "mesh",
             "allscan_sim (Embree for the part, per origin as the scanner casts)",
-            best_time(per_frame, repeat),
+            best_time(per_frame, repeat, warm_up=True),
         )
     else:
         add("mesh", "Embree via trimesh", None)
@@ -359,12 +368,12 @@ def bench_rays(frame_count: int, repeat: int, subdivisions: int = 6) -> str:
         add(
             "mesh",
             "Open3D `RaycastingScene`, 1 thread",
-            best_time(lambda: scene.cast_rays(tensor, nthreads=1), repeat),
+            best_time(lambda: scene.cast_rays(tensor, nthreads=1), repeat, warm_up=True),
         )
         add(
             "mesh",
             "Open3D `RaycastingScene`, all threads",
-            best_time(lambda: scene.cast_rays(tensor), repeat),
+            best_time(lambda: scene.cast_rays(tensor), repeat, warm_up=True),
         )
     except ImportError:
         add("mesh", "Open3D `RaycastingScene`", None)
@@ -387,6 +396,26 @@ def bench_rays(frame_count: int, repeat: int, subdivisions: int = 6) -> str:
         "\nThe 2-process row times each worker's cast loop after it built its model (the wall time of"
         " the slower worker); the full scan's parallel mode is timed in *Parallel mode* below."
     )
+    rate = {who: r for _, who, r in rows}
+    primitive = rate["allscan_sim / MuJoCo `mj_multiRay`"]
+    mesh_one, mesh_two = rate["MuJoCo `mj_multiRay`"], rate["MuJoCo `mj_multiRay`, frames over 2 processes"]
+    ours = rate.get("allscan_sim (Embree for the part, per origin as the scanner casts)")
+
+    def verdict(ratio: float, target: float) -> str:
+        return f"{ratio:.2f}× (target ≥ {target:g}×: {'met' if ratio >= target else '**not met**'})"
+
+    if embree_rate:
+        lines.append(
+            f"\n**Targets.** Primitive sphere through MuJoCo: {verdict(primitive / embree_rate, 2)} Embree's "
+            f"mesh throughput. Mesh through `mj_multiRay`: {verdict(mesh_one / embree_rate, 0.5)} in one "
+            f"process and {verdict(mesh_two / embree_rate, 1)} over 2 processes. The cause of the gap is "
+            "MuJoCo's mesh ray cast itself (its BVH "
+            f"walk, {mesh_one / 1e6:.2f} M rays/s here); tried: two processes (above), casting without "
+            "normals (3 % faster), a distance cutoff (no change), dropping the robot's visual geoms "
+            "(no change). What the product does instead: mesh parts are cast with Embree and the rest "
+            f"of the cell with MuJoCo: {verdict(ours / embree_rate, 1)} Embree's own batch call, in one "
+            "process."
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -447,10 +476,12 @@ def bench_end_to_end(points_per_line: int, repeat: int) -> str:
         "| stage | wall time (s) |\n|---|---|\n" + "\n".join(rows) + "\n\n"
         f"- Simulated scan and travel time: {scan_time:.1f} s.\n"
         f"- Real-time factor (scan time ÷ wall time): **{scan_time / best['total']:.1f} with the "
-        f"recording**, {scan_time / without:.1f} without it (target ≥ 20 with it).\n"
-        f"- Recording `scan.rrd`: **{best['rrd_bytes'] / 1e6:.1f} MB** (target < 50 MB); writing it adds "
-        f"{best['recording']:.2f} s = **{100 * best['recording'] / without:.0f} %** to the run's wall time "
-        f"without it (target ≤ 50 %).\n"
+        f"recording**, {scan_time / without:.1f} without it (target ≥ 20 with it: "
+        f"{met(scan_time / best['total'] >= 20)}).\n"
+        f"- Recording `scan.rrd`: **{best['rrd_bytes'] / 1e6:.1f} MB** (target < 50 MB: "
+        f"{met(best['rrd_bytes'] < 50e6)}); writing it adds {best['recording']:.2f} s = "
+        f"**{100 * best['recording'] / without:.0f} %** to the run's wall time without it (target ≤ 50 %: "
+        f"{met(best['recording'] <= 0.5 * without)}).\n"
     )
 
 
@@ -503,17 +534,19 @@ def bench_scaling(scale: int, repeat: int) -> str:
     """Wall time and peak memory of whole runs (fresh processes) against frames, points per line
     and mesh face count, and a scan of about 10 million points with and without its recording."""
     lines = [
-        "## Scaling (whole `allscan run` processes; *simulation* excludes imports and writing)\n",
-        "| case | frames | points | rays | process wall (s) | simulation (s) | µs per ray | peak memory MB |",
-        "|---|---|---|---|---|---|---|---|",
+        "## Scaling (whole `allscan run` processes; *simulation* excludes imports and writing; *µs per"
+        " ray*: the rays and collision stages over the rays cast)\n",
+        "| case | frames | points | rays | process (s) | simulation (s) | set-up (s) | µs/ray | peak MB |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
 
     def row(label: str, text: str, *args: str, files=None) -> None:
         wall, rss, m = measure_cli(text, *args, files=files)
-        simulation = m["wall_time_s"]["total"]  # set-up to metrics, in process: no imports, no writing
+        stages = m["wall_time_s"]  # in process: no imports, no writing
+        per_ray = (stages["rays"] + stages["kinematics_collision"]) / max(m["rays_cast"], 1) * 1e6
         lines.append(
             f"| {label} | {m['frames']:,} | {m['points']:,} | {m['rays_cast']:,} | {wall:.1f} | "
-            f"{simulation:.1f} | {simulation / m['rays_cast'] * 1e6:.2f} | {rss:,.0f} |"
+            f"{stages['total']:.1f} | {stages['setup']:.2f} | {per_ray:.2f} | {rss:,.0f} |"
         )
 
     for factor in (1, 4, 16)[: 3 if scale else 1]:
@@ -545,7 +578,9 @@ def bench_scaling(scale: int, repeat: int) -> str:
         row("the same, with its Rerun recording", big)
     return (
         "\n".join(lines)
-        + "\n\nTarget: cost linear in rays, nearly flat in face count, 10 M points under 2 GB.\n"
+        + "\n\nTarget: cost linear in rays, nearly flat in face count, 10 M points under 2 GB. *Set-up* is"
+        " building the cell (MuJoCo compiles the mesh, its BVH and convex hull) and the target cells"
+        " (the mesh subdivided and partitioned): it grows with the face count, the rays do not.\n"
     )
 
 
