@@ -204,7 +204,8 @@ def write_recording(path: Path, run: Run) -> None:
     _log_cell(rec, run)
     _log_path(rec, run)
     _log_scanner(rec, run, scanner)
-    _log_part(rec, run)
+    covered_at, covered = coverage_history(run)
+    _log_part(rec, run, covered_at)
 
     # The cloud, frame by frame (the 3D view accumulates it up to the time cursor), sent in
     # batches of about a million points so that memory stays flat in the cloud's size.
@@ -253,7 +254,6 @@ def write_recording(path: Path, run: Run) -> None:
             indexes=times(ends),
             columns=rr.Scalars.columns(scalars=np.full(len(ends), value)),
         )
-    _, covered = coverage_history(run)
     rec.log(
         "plots/coverage/coverage", rr.SeriesLines(names=["coverage"], colors=[(40, 160, 220)]), static=True
     )
@@ -343,20 +343,22 @@ def _log_scanner(rec: rr.RecordingStream, run: Run, scanner) -> None:
     index = [rr.TimeColumn("frame", sequence=shot), rr.TimeColumn("scan_time", duration=tr.time[shot])]
     scanner_pose = kinematics.fk(tr.q[shot], "scanner")
     emitter = scanner_pose[:, :3, 3]
-    strips, per_frame = [], []
-    for k, f in enumerate(shot):
-        lines = hits[f]
-        drawn = 0
-        for line in lines:
-            line = line[np.isfinite(line[:, 0])]
-            if len(line):
-                strips.append(np.vstack([emitter[k], line, emitter[k]]))
-                drawn += 1
-        per_frame.append(drawn)
+    # Each line as one strip emitter -> hits -> emitter, all of the same length so that Rerun
+    # takes one (strips, points, 3) array; a ray without a hit repeats the previous hit (or, at
+    # the start of a line, the emitter), which draws nothing extra.
+    lines = np.stack([hits[f] for f in shot]).astype(float)  # (F, L, k, 3)
+    f_count, l_count, k_count = lines.shape[:3]
+    ends = np.broadcast_to(emitter[:, None, None, :], (f_count, l_count, 1, 3))
+    strips = np.concatenate([ends, lines, ends], axis=2)
+    valid = np.isfinite(strips[..., 0])
+    last_valid = np.maximum.accumulate(np.where(valid, np.arange(k_count + 2), 0), axis=2)
+    strips = np.take_along_axis(strips, last_valid[..., None], axis=2)
     rec.send_columns(
         f"{WORLD}/scanner/laser",
         indexes=index,
-        columns=rr.LineStrips3D.columns(strips=strips).partition(per_frame),
+        columns=rr.LineStrips3D.columns(strips=strips.reshape(-1, k_count + 2, 3)).partition(
+            np.full(f_count, l_count)
+        ),
     )
     rec.log(
         f"{WORLD}/scanner/laser", rr.LineStrips3D.from_fields(colors=[(255, 40, 40)], radii=-1.0), static=True
@@ -397,8 +399,9 @@ def _quaternions_xyzw(rotations: np.ndarray) -> np.ndarray:
     return out
 
 
-def _log_part(rec: rr.RecordingStream, run: Run) -> None:
-    """The part as a mesh whose colours show the coverage so far, updated every second."""
+def _log_part(rec: rr.RecordingStream, run: Run, covered_at: np.ndarray) -> None:
+    """The part as a mesh whose colours show the coverage so far (``covered_at``: the frame each
+    target cell became covered, -1 never), updated every second."""
     mesh = part_mesh(run)
     target, tr = run.target, run.result.trajectory
     cell_of_vertex = target.locate(mesh.vertices)
@@ -406,7 +409,6 @@ def _log_part(rec: rr.RecordingStream, run: Run) -> None:
     density = counts / (target.areas * 1e6)
     covered_final = counts >= run.scenario.min_points_per_cell
     low, high = np.percentile(density[covered_final], [5, 95]) if covered_final.any() else (0.0, 1.0)
-    covered_at, _ = coverage_history(run)
     rec.log(
         f"{WORLD}/part",
         rr.Mesh3D(
