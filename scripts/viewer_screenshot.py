@@ -7,7 +7,8 @@ Without --rrd it first runs the embedded default scenario (`allscan run`) into a
 folder. The recording is served as `allscan view --web` serves it (allscan_sim.viewer), and
 Debian's Chromium (``/usr/bin/chromium``, software-rasterised WebGL) renders it through
 Playwright. The script polls until the 3D view shows the cloud's colours (viridis, the
-incidence map) and exits 0, or exits 1 if the view stays blank. Every request that is not to
+incidence map) and the picture has stopped changing (the recording has loaded), and exits 0,
+or exits 1 if the view stays blank. Every request that is not to
 localhost is blocked: nothing here touches the network.
 """
 
@@ -66,18 +67,29 @@ def screenshot(rrd: Path, out: Path, *, timeout: float, min_pixels: int) -> int:
         )
         page = context.new_page()
         page.goto(url, wait_until="load", timeout=60_000)
+        # The viewer draws while the recording still streams in: wait until the cloud shows and
+        # then until two shots in a row, seconds apart, are the same picture (all data loaded).
         deadline = time.monotonic() + timeout
-        streak, png = 0, page.screenshot()  # rendered: two shots in a row, seconds apart, show the cloud
-        while time.monotonic() < deadline and streak < 2:
+        previous, png = None, page.screenshot()
+        while time.monotonic() < deadline:
             time.sleep(2.0)
             png = page.screenshot()
             found = cloud_pixels(png)
-            streak = streak + 1 if found >= min_pixels else 0
+            settled = previous is not None and same_picture(previous, png)
+            if found >= min_pixels and settled:
+                break
+            previous = png
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_bytes(png)
         browser.close()
     print(f"{out}: {found} cloud-coloured pixels in the 3D view after {time.monotonic() - start:.0f} s")
     return found
+
+
+def same_picture(a: bytes, b: bytes) -> bool:
+    """Whether two screenshots show the same picture (mean absolute difference < 0.5 levels)."""
+    pixels = [np.asarray(Image.open(io.BytesIO(p)).convert("RGB")).astype(np.int16) for p in (a, b)]
+    return pixels[0].shape == pixels[1].shape and float(np.abs(pixels[0] - pixels[1]).mean()) < 0.5
 
 
 def _local(url: str) -> bool:
