@@ -1,9 +1,9 @@
 """Ray casting against a mesh part with Intel Embree (``embreex``, the backend trimesh uses).
 
 MuJoCo's ``mj_multiRay`` walks its mesh BVH at about 0.3 million rays/s on an 82k-face mesh
-here, Embree at about 3 million (BENCHMARKS.md), so for mesh parts the scanner asks Embree for
+here, Embree at 2-3 million (BENCHMARKS.md), so for mesh parts the scanner asks Embree for
 the part and MuJoCo for everything else (robot, scanner, floor), and keeps the nearer hit.
-Embree works in single precision: hit distances agree with MuJoCo's to about 1e-7 m.
+Embree works in single precision: hit distances agree with MuJoCo's within 1e-6 m (tested).
 """
 
 from __future__ import annotations

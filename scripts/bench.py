@@ -53,7 +53,7 @@ Measured with cProfile / line_profiler on the default scenario (numbers from thi
   "no unreachable frames" test), cut the stage from 0.30 s to 0.10 s, and trying the untilted
   poses before the 194-candidate tilt search cut the waypoint planning from 0.16 s to 0.03 s.
 - **MuJoCo mesh rays are slow; Embree is not.** `mj_multiRay` reaches ~0.3 M rays/s on an 82k-face
-  mesh (its BVH) and ~0.15 M on the hub's long revolved slivers, against ~3 M for Embree: mesh
+  mesh (its BVH) and ~0.15 M on the hub's long revolved slivers, against 2-3 M for Embree: mesh
   parts are therefore cast with Embree (`allscan_sim/embree.py`) and everything else with
   MuJoCo. The mesh scenario's ray stage went from 7.2 s to 1.1 s.
 - **Clouds never live in Python objects or in one big array:** frames append fixed-size records
