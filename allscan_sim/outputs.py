@@ -45,85 +45,64 @@ def prepare_output_dir(path: Path) -> Path:
     return path
 
 
+def _cells(values: np.ndarray, spec: str = "%s", valid: np.ndarray | None = None) -> np.ndarray:
+    """``values`` (N,) or (N, k) formatted with the printf ``spec``; blank where ``valid`` (N,) is false."""
+    text = np.char.mod(spec, values)
+    return text if valid is None else np.where(np.reshape(valid, (-1,) + (1,) * (text.ndim - 1)), text, "")
+
+
+def _write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
+    """A CSV file with a header row of the column names and then the (N,) string cells, row by row."""
+    with open(path, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(columns)
+        writer.writerows(np.column_stack(list(columns.values())).tolist())
+
+
+def _named(names: list[str], cells: np.ndarray) -> dict[str, np.ndarray]:
+    """The columns of ``cells`` (N, k) under the k ``names``."""
+    return dict(zip(names, cells.T, strict=True))
+
+
 def write_joints_csv(path: Path, result: ScanResult) -> None:
     """One row per frame: time, DH joint angles and the FANUC controller's J3, in degrees."""
     tr = result.trajectory
-    q_deg = np.degrees(tr.q)
-    j3_fanuc = np.degrees(kinematics.to_fanuc_joints(tr.q)[:, 2])
-    status = np.array([WAYPOINT_STATUSES[s] for s in result.waypoint_status] + [""])
-    with open(path, "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(
-            [
-                "frame",
-                "time_s",
-                "scanning",
-                *(f"q{i}_deg" for i in range(1, 7)),
-                "fanuc_j3_deg",
-                "waypoint",
-                "waypoint_status",
-                "reachable",
-                "collision",
-            ]
-        )
-        for f in range(len(tr.q)):
-            angles = [f"{v:.6f}" for v in q_deg[f]] if tr.reachable[f] else [""] * 6
-            writer.writerow(
-                [
-                    f,
-                    f"{tr.time[f]:.6f}",
-                    int(tr.scanning[f]),
-                    *angles,
-                    f"{j3_fanuc[f]:.6f}" if tr.reachable[f] else "",
-                    tr.waypoint[f] if tr.waypoint[f] >= 0 else "",
-                    status[tr.waypoint[f]],
-                    int(tr.reachable[f]),
-                    int(result.collision_frames[f]),
-                ]
-            )
+    status = np.append(np.array(WAYPOINT_STATUSES)[result.waypoint_status], "")  # [-1]: no waypoint
+    _write_csv(
+        path,
+        {
+            "frame": _cells(np.arange(len(tr.q))),
+            "time_s": _cells(tr.time, "%.6f"),
+            "scanning": _cells(tr.scanning.astype(int)),
+            **_named([f"q{i}_deg" for i in range(1, 7)], _cells(np.degrees(tr.q), "%.6f", tr.reachable)),
+            "fanuc_j3_deg": _cells(np.degrees(kinematics.to_fanuc_joints(tr.q)[:, 2]), "%.6f", tr.reachable),
+            "waypoint": _cells(tr.waypoint, valid=tr.waypoint >= 0),
+            "waypoint_status": status[tr.waypoint],
+            "reachable": _cells(tr.reachable.astype(int)),
+            "collision": _cells(result.collision_frames.astype(int)),
+        },
+    )
 
 
 def write_waypoints_csv(path: Path, result: ScanResult) -> None:
     """One row per waypoint: pass, position and normal, status and the tilt/roll that reached it."""
     wp, plan = result.waypoints, result.plan
     chosen = plan.choice >= 0
-    tilt = np.degrees(plan.tilt)
-    direction = np.degrees(np.where(chosen, plan.orientations.tilt_direction[plan.choice], np.nan))
-    roll = np.degrees(plan.roll)
-    with open(path, "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(
-            [
-                "waypoint",
-                "pass",
-                "x_mm",
-                "y_mm",
-                "z_mm",
-                "nx",
-                "ny",
-                "nz",
-                "status",
-                "tilt_deg",
-                "tilt_direction_deg",
-                "roll_deg",
-                "unreachable_reason",
-            ]
-        )
-        for i in range(len(wp)):
-            angles = (
-                [f"{tilt[i]:.3f}", f"{direction[i]:.3f}", f"{roll[i]:.3f}"] if chosen[i] else ["", "", ""]
-            )
-            writer.writerow(
-                [
-                    i,
-                    wp.pass_index[i],
-                    *(f"{v * 1e3:.4f}" for v in wp.points[i]),
-                    *(f"{v:.6f}" for v in wp.normals[i]),
-                    WAYPOINT_STATUSES[result.waypoint_status[i]],
-                    *angles,
-                    plan.unreachable_reason[i],
-                ]
-            )
+    direction = plan.orientations.tilt_direction[np.maximum(plan.choice, 0)]
+    _write_csv(
+        path,
+        {
+            "waypoint": _cells(np.arange(len(wp))),
+            "pass": _cells(wp.pass_index),
+            **_named(["x_mm", "y_mm", "z_mm"], _cells(wp.points * 1e3, "%.4f")),
+            **_named(["nx", "ny", "nz"], _cells(wp.normals, "%.6f")),
+            "status": np.array(WAYPOINT_STATUSES)[result.waypoint_status],
+            "tilt_deg": _cells(np.degrees(plan.tilt), "%.3f", chosen),
+            "tilt_direction_deg": _cells(np.degrees(direction), "%.3f", chosen),
+            "roll_deg": _cells(np.degrees(plan.roll), "%.3f", chosen),
+            "unreachable_reason": np.asarray(plan.unreachable_reason, dtype=str),
+        },
+    )
 
 
 def write_metrics_json(path: Path, document: dict) -> None:

@@ -27,12 +27,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import mujoco
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 import trimesh
 from rerun_loader_mjcf import MJCFLogger
+from scipy.spatial.transform import Rotation
 
 from . import coverage, kinematics
 from .cloud import CHUNK, xyz
@@ -369,7 +369,7 @@ def _log_scanner(rec: rr.RecordingStream, run: Run, scanner) -> None:
     near, far = scanner.depth_of_field
     axis = scanner_pose[:, :3, 2]
     centers = emitter + 0.5 * (near + far) * axis
-    quaternions = _quaternions_xyzw(scanner_pose[:, :3, :3])
+    quaternions = Rotation.from_matrix(scanner_pose[:, :3, :3]).as_quat()  # x y z w
     half = np.array(
         [0.5 * scanner.stripe_length * far / scanner.standoff, 0.01, 0.5 * (far - near)], dtype=np.float32
     )
@@ -387,16 +387,6 @@ def _log_scanner(rec: rr.RecordingStream, run: Run, scanner) -> None:
         ),
         static=True,
     )
-
-
-def _quaternions_xyzw(rotations: np.ndarray) -> np.ndarray:
-    """Unit quaternions (N, 4), x y z w, of rotation matrices (N, 3, 3)."""
-    out = np.empty((len(rotations), 4))
-    for k, r in enumerate(rotations):
-        q = np.empty(4)
-        mujoco.mju_mat2Quat(q, r.ravel())  # w x y z
-        out[k] = (*q[1:], q[0])
-    return out
 
 
 def _log_part(rec: rr.RecordingStream, run: Run, covered_at: np.ndarray) -> None:
