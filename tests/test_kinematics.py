@@ -108,7 +108,7 @@ def test_round_trip_near_the_wrist_singularity(rng):
 
 def test_agrees_with_py_opw_kinematics_on_all_branches(rng):
     """A second, independent implementation (rs-opw-kinematics) finds the same 8 solutions."""
-    opw = pytest.importorskip("py_opw_kinematics")
+    import py_opw_kinematics as opw  # the test extra: a missing peer fails, it does not skip
     from scipy.spatial.transform import RigidTransform
 
     model = opw.KinematicModel(**k.OPW_PARAMETERS_MM, offsets=k.OPW_OFFSETS, flip_axes=k.OPW_FLIP_AXES)
