@@ -116,9 +116,7 @@ def _progress(enabled: bool):
 
     def update(done: int, total: int) -> None:
         bar.total = total
-        bar.n = done
-        if done == total or done % 50 == 0:
-            bar.refresh()
+        bar.update(done - bar.n)  # tqdm redraws at most every 0.1 s
 
     return update, bar.close
 

@@ -46,7 +46,6 @@ step without committing it and gives exactly the reward ``step(action)`` would.
 
 from __future__ import annotations
 
-import copy
 import tempfile
 import time
 from dataclasses import dataclass
@@ -244,13 +243,9 @@ class ScanEnv(dm_env.Environment):
         if mode not in MODES:
             raise ValueError(f"mode: {mode!r} is not one of {', '.join(MODES)}")
         if not isinstance(scenario, Scenario):
-            scenario = Scenario.load(scenario, seed=seed)
-        elif seed is not None:
-            if not 0 <= int(seed) < 2**63:
-                raise ValueError(f"seed: {seed} must be in [0, 2**63)")
-            data = copy.deepcopy(scenario.data)
-            data["scanner"]["seed"] = int(seed)
-            scenario = Scenario(data, scenario.base_dir, scenario.name)
+            scenario = Scenario.load(scenario)
+        if seed is not None:
+            scenario = scenario.with_seed(seed, key="seed")
         for name, value in (("time_budget", time_budget), ("max_pass_length", max_pass_length)):
             if not value > 0:
                 raise ValueError(f"{name}: {value} must be > 0")
@@ -484,7 +479,9 @@ class ScanEnv(dm_env.Environment):
         before, after = self.counts >= self.need, counts >= self.need
         new_area = float(self.target.areas[after & ~before].sum())
         seconds = float(tr.time[-1])
-        move_seconds = float(np.count_nonzero(~tr.scanning)) / self.scanner.frame_rate
+        # The link move and the frame into the pass; without a link the step continues the last
+        # scanned run (see episode_run), its first frame too: times as coverage.metrics counts them.
+        move_seconds = 0.0 if tr.scanning[0] else float(tr.time[scan_idx[0]])
         preview = StepPreview(
             reward=new_area - self.time_cost * seconds,
             status="ok",

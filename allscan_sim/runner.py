@@ -175,8 +175,8 @@ def _scan_parallel(
 
 
 def write_run(run: Run, out_dir: Path, *, staging: Path, recording: bool = True) -> list[Path]:
-    """Write cloud.ply, joints.csv, waypoints.csv, metrics.json (and scan.rrd) into ``out_dir``
-    via ``staging`` (see ``outputs.write_outputs``)."""
+    """Write cloud.ply, joints.csv, waypoints.csv, metrics.json (and scan.rrd, else remove an old
+    one) into ``out_dir`` via ``staging`` (see ``outputs.write_outputs``)."""
     t0 = time.perf_counter()
     writers = {
         outputs.CLOUD: lambda p: write_ply(p, run.cloud_path, len(run.result.cloud)),
@@ -194,4 +194,7 @@ def write_run(run: Run, out_dir: Path, *, staging: Path, recording: bool = True)
         outputs.write_metrics_json(path, document)
 
     writers[outputs.METRICS] = write_metrics
-    return outputs.write_outputs(out_dir, writers, staging=staging)
+    written = outputs.write_outputs(out_dir, writers, staging=staging)
+    if not recording:  # a scan.rrd left from an earlier run would not match these outputs
+        (Path(out_dir) / outputs.RECORDING).unlink(missing_ok=True)
+    return written

@@ -7,6 +7,7 @@ one-line :class:`ScenarioError` messages naming the key (``table.key``) and what
 
 from __future__ import annotations
 
+import copy
 import difflib
 import importlib.resources
 import json
@@ -110,7 +111,7 @@ SCHEMA: dict[str, dict[str, Key | dict]] = {
         ),
         "cameras": Key("str", "both", "cameras that must see a point", choices=("both", "one")),
         "noise_mm": Key("float", 0.025, "range noise sigma at normal incidence (grows as 1/cos)", low=0),
-        "seed": Key("int", 1, "seed of the noise (and of mesh target cells)", low=0),
+        "seed": Key("int", 1, "seed of the noise (and of mesh target cells)", low=0, high=2**63 - 1),
     },
     "target": {
         "cell_mm": Key("float", 20.0, "size of the equal-area target cells", low=1, high=1000),
@@ -175,11 +176,15 @@ def _number(key: str, value: Any, spec: Key, integer: bool) -> float | int:
     if not (low_ok and high_ok):
         parts = []
         if spec.low is not None:
-            parts.append(f"{'>' if spec.open_low else '>='} {spec.low:g}")
+            parts.append(f"{'>' if spec.open_low else '>='} {_bound(spec.low)}")
         if spec.high is not None:
-            parts.append(f"{'<' if spec.open_high else '<='} {spec.high:g}")
+            parts.append(f"{'<' if spec.open_high else '<='} {_bound(spec.high)}")
         raise ScenarioError(f"{key}: must be {' and '.join(parts)}, got {value!r}")
     return float(value) if not integer else int(value)
+
+
+def _bound(limit: float) -> str:
+    return str(limit) if isinstance(limit, int) else f"{limit:g}"
 
 
 def _vector(key: str, value: Any, length: int, spec: Key) -> list[float]:
@@ -274,8 +279,7 @@ def validate(document: dict) -> dict:
             )
     component = document.get("component", {})
     ctype = component.get("type", "sphere") if isinstance(component, dict) else "sphere"
-    if isinstance(ctype, str) and ctype not in SCHEMA["component"]["type"].choices:
-        _value("component.type", ctype, SCHEMA["component"]["type"])
+    _value("component.type", ctype, SCHEMA["component"]["type"])  # before the keys that depend on it
     resolved = {name: _table(name, document.get(name, {}), schema, ctype) for name, schema in SCHEMA.items()}
     _cross_checks(resolved)
     return resolved
@@ -351,10 +355,14 @@ class Scenario:
             except (OSError, UnicodeDecodeError) as exc:
                 raise ScenarioError(f"{path}: cannot read the scenario file: {exc}") from exc
             base, name = path.parent, path.stem
-        data = parse(text, source=str(path or "default scenario"))
-        if seed is not None:
-            data["scanner"]["seed"] = _value("--seed", seed, SCHEMA["scanner"]["seed"])
-        return cls(data, base, name)
+        scenario = cls(parse(text, source=str(path or "default scenario")), base, name)
+        return scenario if seed is None else scenario.with_seed(seed, key="--seed")
+
+    def with_seed(self, seed: int, *, key: str = "scanner.seed") -> Scenario:
+        """This scenario with scanner.seed = ``seed``, validated (``key`` names it in an error)."""
+        data = copy.deepcopy(self.data)
+        data["scanner"]["seed"] = _value(key, seed, SCHEMA["scanner"]["seed"])
+        return Scenario(data, self.base_dir, self.name)
 
     # -- runtime objects, SI -------------------------------------------------------------
     def world_from_part(self) -> np.ndarray:

@@ -94,8 +94,9 @@ def plan_waypoints(
     untilted = np.flatnonzero(orientations.tilt == 0)
     evaluate(np.arange(n), untilted)
     hard = np.flatnonzero(~feasible[:, untilted].any(axis=1))
-    if len(hard):
-        evaluate(hard, np.flatnonzero(orientations.tilt > 0))
+    tilted = np.flatnonzero(orientations.tilt > 0)  # none if max_tilt < tilt_step
+    if len(hard) and len(tilted):
+        evaluate(hard, tilted)
 
     tilt = np.where(feasible, orientations.tilt, np.inf)
     best_tilt = tilt.min(axis=1)

@@ -41,20 +41,28 @@ def recording_path(path: Path) -> Path:
     return candidate
 
 
-def free_port() -> int:
+def free_port(port: int = 0) -> int:
+    """``port`` if it is free on 127.0.0.1 (0: any free port); an error naming --port if not."""
+    if not 0 <= port <= 65535:
+        raise AllscanError(f"--port: must be 0 (any free port) to 65535, got {port}")
     with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError as exc:
+            raise AllscanError(f"--port: {port} is not free ({exc.strerror}); choose another, or 0") from exc
         return s.getsockname()[1]
 
 
-def _wait_port(port: int, timeout: float = 30.0) -> None:
+def _wait_port(port: int, server: subprocess.Popen, timeout: float = 30.0) -> None:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
+        if server.poll() is not None:
+            raise AllscanError(f"view: the rerun web viewer exited with code {server.returncode}")
         with socket.socket() as s:
             if s.connect_ex(("127.0.0.1", port)) == 0:
                 return
         time.sleep(0.1)
-    raise AllscanError(f"view: the rerun web viewer did not start on port {port}")
+    raise AllscanError(f"view: the rerun web viewer did not start on port {port} within {timeout:.0f} s")
 
 
 class _CORSHandler(http.server.SimpleHTTPRequestHandler):
@@ -70,7 +78,7 @@ class _CORSHandler(http.server.SimpleHTTPRequestHandler):
 def serve_web(rrd: Path, *, port: int | None = None) -> Iterator[str]:
     """Serve ``rrd`` in the web viewer on 127.0.0.1; yields the page URL to open."""
     rrd = Path(rrd).resolve()
-    viewer_port = port or free_port()
+    viewer_port = free_port(port or 0)
     handler = functools.partial(_CORSHandler, directory=str(rrd.parent))
     httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
     threading.Thread(target=httpd.serve_forever, daemon=True).start()
@@ -94,7 +102,7 @@ def serve_web(rrd: Path, *, port: int | None = None) -> Iterator[str]:
         {"url": data_url, "hide_welcome_screen": "", "persist": "false", "renderer": "webgl"}
     )
     try:
-        _wait_port(viewer_port)
+        _wait_port(viewer_port, server)
         yield f"http://127.0.0.1:{viewer_port}/?{query}"
     finally:
         try:
@@ -105,6 +113,7 @@ def serve_web(rrd: Path, *, port: int | None = None) -> Iterator[str]:
         except ProcessLookupError:
             pass
         httpd.shutdown()
+        httpd.server_close()
 
 
 def open_native(rrd: Path) -> int:

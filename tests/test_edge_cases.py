@@ -119,3 +119,11 @@ def test_a_part_the_laser_never_hits():
     assert m["rejected"]["not_part"] == m["scan_frames"] * spec.rays_per_frame > 0
     assert "sphere_fit" not in m
     json.dumps(m, allow_nan=False)
+
+
+def test_a_max_tilt_below_the_tilt_step_plans_untilted():
+    """max_tilt_deg = 1 allows no tilt level (2.5 deg steps): hard waypoints are unreachable, not a crash."""
+    text = (SCENARIOS / "thesis_sphere.toml").read_text().replace("max_tilt_deg = 30.0", "max_tilt_deg = 1.0")
+    m = run_scenario(scenario(text)).metrics["waypoints"]
+    assert m["tilted"] == 0 and m["max_tilt_deg"] == 0.0
+    assert m["unreachable"] > 0 and m["reached"] + m["unreachable"] + m["collision"] == m["total"]

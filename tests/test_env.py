@@ -236,6 +236,8 @@ def test_an_episode_records_to_rerun_and_writes_the_run_outputs(tmp_path):
     metrics = json.loads((out / "metrics.json").read_text())["metrics"]
     assert metrics["coverage"] == pytest.approx(env.coverage)
     assert metrics["points"] == env.summary()["points"] and metrics["frames"] == env.frame
+    for key in ("scan_time_s", "travel_time_s"):  # the environment times its moves as the run does
+        assert metrics[key] == pytest.approx(env.summary()[key], abs=1e-3)
     assert metrics["waypoints"]["unreachable"] > 0  # the refused far-side pass
 
 

@@ -90,6 +90,18 @@ def test_an_exception_mid_scan_leaves_the_previous_outputs(tmp_path, monkeypatch
     assert snapshot(out) == before and not list(out.glob(".allscan-*"))
 
 
+def test_a_run_without_recording_removes_an_old_recording(tmp_path):
+    """--no-rrd into a folder holding an earlier scan.rrd: no stale recording beside the new outputs."""
+    quick = tmp_path / "quick.toml"
+    quick.write_text(QUICK)
+    out = tmp_path / "out"
+    assert cli.main(["run", str(quick), "--out", str(out), "--quiet"]) == 0
+    assert (out / "scan.rrd").is_file()
+    assert cli.main(["run", str(quick), "--out", str(out), "--quiet", "--no-rrd"]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["cloud.ply", "joints.csv", "metrics.json", "waypoints.csv"]
+
+
 def test_scans_do_not_depend_on_the_order_frames_run_in():
     """Parts of the frames scanned in reverse order (as parallel workers may finish) and joined
     in frame order equal one serial pass, byte for byte."""

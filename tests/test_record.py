@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -160,6 +161,14 @@ def test_allscan_view_errors(tmp_path):
         check=False,
     )
     assert result.returncode == 2 and "use `allscan view --web`" in result.stderr
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        result = allscan("view", str(tmp_path), "--web", "--port", str(port))
+    assert result.returncode == 2 and f"--port: {port} is not free" in result.stderr
+    result = allscan("view", str(tmp_path), "--web", "--port", "70000")
+    assert result.returncode == 2 and "--port: must be 0 (any free port) to 65535, got 70000" in result.stderr
 
 
 def test_web_viewer_screenshot_is_not_blank(tmp_path):

@@ -67,6 +67,9 @@ def test_seed_override():
     assert Scenario.load(seed=7).data["scanner"]["seed"] == 7
     with pytest.raises(ScenarioError, match="--seed: must be >= 0"):
         Scenario.load(seed=-1)
+    # numpy's generator takes seeds < 2**128: one bound for the file, --seed and the environment
+    with pytest.raises(ScenarioError, match=f"--seed: must be >= 0 and <= {2**63 - 1}, got {2**64}"):
+        Scenario.load(seed=2**64)
 
 
 def test_mesh_pose_wpr():
@@ -147,6 +150,8 @@ BAD = [
         r"component.center_mm: expected an array of 3 numbers, got \[1, 2\]",
     ),
     ("[component]\ntype = 'cube'\n", r"component.type: 'cube' is not one of sphere, mesh"),
+    ("[component]\ntype = 5\nradius_mm = 600.0\n", r"component.type: expected a string, got 5 \(integer\)"),
+    ("[scanner]\nseed = 9223372036854775808\n", r"scanner.seed: must be >= 0 and <= 9223372036854775807"),
     ("[component]\npath = 'x.stl'\n", r"component.path: does not apply to component.type = 'sphere'"),
     (
         '[component]\ntype = "mesh"\n[path]\nstrategy = "raster"\n',

@@ -94,7 +94,10 @@ FILE_CASES = {  # name: (arguments for the case's files in a folder, expected me
     ),
     "binary scenario file": (lambda d: ["run", str(write(d / "b.toml", b"\xff\xfe\x00"))], "b.toml"),
     "--workers 0": (lambda d: ["run", "--workers", "0"], "--workers: must be at least 1, got 0"),
-    "negative --seed": (lambda d: ["run", "--seed", "-3"], "--seed: must be >= 0, got -3"),
+    "negative --seed": (
+        lambda d: ["run", "--seed", "-3"],
+        f"--seed: must be >= 0 and <= {2**63 - 1}, got -3",
+    ),
     "unknown option": (lambda d: ["run", "--speed", "3"], "unrecognized arguments: --speed"),
     "unknown command": (lambda d: ["scan"], "invalid choice: 'scan'"),
 }
