@@ -16,14 +16,15 @@ import mujoco
 import numpy as np
 
 from .errors import ModelError
-from .kinematics import SCANNER_LENGTH
+from .kinematics import tool_offset
 from .surfaces import MeshSurface, Sphere
 
 JOINT_NAMES: tuple[str, ...] = tuple(f"joint{i}" for i in range(1, 7))
 SCANNER_BODY = "metrascan_r"
 PART = "part"  # body, site and (for primitives) geom name of the part
 # Site names: the same strings name the frames in kinematics and the Rerun entities.
-SITES = ("base", "flange", "scanner", "beam", "emitter", "camera_left", "camera_right", "part")
+CAMERA_SITES = ("camera_left", "camera_right")
+SITES = ("base", "flange", "scanner", "beam", "emitter", *CAMERA_SITES, "part")
 # Geom groups (scene.xml): rays and coverage address the part by its group.
 GROUP_FLOOR, GROUP_PART, GROUP_VISUAL, GROUP_COLLISION, GROUP_SITES = 0, 1, 2, 3, 4
 
@@ -76,9 +77,9 @@ def set_part(spec: mujoco.MjSpec, part: Sphere | MeshSurface) -> None:
 def set_scanner_sites(spec: mujoco.MjSpec, *, standoff: float, camera_offsets: np.ndarray) -> None:
     """Move the ``beam`` site to ``standoff`` (m) beyond the scanner reference and the camera
     sites to ``camera_offsets`` ((2, 3) m, scanner frame, relative to the scanner reference)."""
-    spec.site("beam").pos = [0.0, 0.0, SCANNER_LENGTH + standoff]
-    for name, offset in zip(("camera_left", "camera_right"), camera_offsets, strict=True):
-        spec.site(name).pos = np.asarray(offset) + [0.0, 0.0, SCANNER_LENGTH]
+    spec.site("beam").pos = [0.0, 0.0, tool_offset("beam", standoff=standoff)]
+    for name, offset in zip(CAMERA_SITES, camera_offsets, strict=True):
+        spec.site(name).pos = np.asarray(offset) + [0.0, 0.0, tool_offset("scanner")]
 
 
 @dataclass
@@ -112,7 +113,6 @@ class Cell:
         self.part_surface: Sphere | MeshSurface | None = None  # set by with_part
         self.qpos_adr = np.array([self.model.joint(n).qposadr[0] for n in JOINT_NAMES])
         self.scanner_body = self.model.body(SCANNER_BODY).id
-        self.part_body = self.model.body(PART).id
 
     def set_joints(self, q) -> None:
         """Set the six joint angles (rad, DH convention) and update the kinematics."""

@@ -114,7 +114,8 @@ def sphere_waypoints(sphere: Sphere, angles: np.ndarray, *, waypoint_spacing: fl
     """One pass through explicit (alpha, beta) waypoints (rad, (K, 2)) along great-circle arcs.
 
     Travel follows the arc; at a single waypoint, or where an arc degenerates, the direction of
-    a neighbouring arc is used, and at the pole with no arc at all, world +x.
+    a neighbouring arc is used, and with no arc at all, the horizontal direction at right angles
+    to the first waypoint's azimuth alpha.
     """
     anchors = sphere.normal(angles[:, 0], angles[:, 1])
     normals = [anchors[:1]]
@@ -126,9 +127,7 @@ def sphere_waypoints(sphere: Sphere, angles: np.ndarray, *, waypoint_spacing: fl
     ahead = np.roll(normals, -1, axis=0) - normals
     ahead[-1] = normals[-1] - normals[-2] if len(normals) > 1 else 0.0
     fallback = np.broadcast_to(sphere.normal(angles[0, 0] + np.pi / 2, np.pi / 2), normals.shape)
-    if np.allclose(fallback @ normals[0], 1.0):
-        fallback = np.broadcast_to([1.0, 0.0, 0.0], normals.shape)
-    travel = _tangent(normals, ahead, np.asarray(fallback))
+    travel = _tangent(normals, ahead, fallback)
     return Waypoints(
         sphere.center + sphere.radius * normals, normals, travel, np.zeros(len(normals), dtype=int)
     )
@@ -175,11 +174,10 @@ def raster(
     # A pass is a run of consecutive hits within a lane.
     previous = np.zeros_like(hit)
     previous[:, 1:] = hit[:, :-1]
-    pass_index = np.cumsum((hit & ~previous).ravel()) - 1
+    pass_index = np.cumsum((hit & ~previous).ravel()) - 1  # 0, 1, ... on the hits
     flat_hit = hit.ravel()
     travel = _tangent(normals[flat_hit], travel_all[flat_hit], np.broadcast_to(e, (int(flat_hit.sum()), 3)))
-    _, passes = np.unique(pass_index[flat_hit], return_inverse=True)
-    return Waypoints(points[flat_hit], normals[flat_hit], travel, passes)
+    return Waypoints(points[flat_hit], normals[flat_hit], travel, pass_index[flat_hit])
 
 
 def project_down(surface: Sphere | MeshSurface, origins: np.ndarray):

@@ -25,7 +25,6 @@ from .errors import ScenarioError
 from .surfaces import MeshSurface
 
 REJECT_REASONS: tuple[str, ...] = ("no_hit", "not_part", "depth_of_field", "incidence", "camera_occluded")
-CAMERA_SITES: tuple[str, ...] = ("camera_left", "camera_right")
 
 
 @dataclass(frozen=True)
@@ -135,7 +134,6 @@ class ScanFrame:
     standoff_error: np.ndarray  # (K,) m, depth along the scanner axis minus the stand-off
     rejected: dict[str, int]  # reason -> count (REJECT_REASONS)
     hits: np.ndarray  # (R, 3) true hit of every ray (NaN where none), for drawing the laser lines
-    accepted: np.ndarray  # (R,) bool
 
 
 class RayCaster:
@@ -169,7 +167,7 @@ class RayCaster:
         self.cameras = spec.camera_offsets()
         self.cos_max_incidence = np.cos(spec.max_incidence)
 
-    def cast(self, origin: np.ndarray, directions: np.ndarray, *, cutoff: float = mujoco.mjMAXVAL):
+    def cast(self, origin: np.ndarray, directions: np.ndarray):
         """``mj_multiRay`` from ``origin`` (3,) along unit ``directions`` (n, 3), scanner excluded.
 
         Returns (dist (n,), geomid (n,), normal (n, 3)) views; dist is -1 and geomid -1 on a miss.
@@ -194,7 +192,7 @@ class RayCaster:
             dist,
             normal.reshape(-1),
             n,
-            cutoff,
+            mujoco.mjMAXVAL,
         )
         if self.part_mesh is not None:
             part_dist, _, part_normal = self.part_mesh.cast(origin, directions)
@@ -251,7 +249,6 @@ class RayCaster:
             standoff_error=depth[accepted] - spec.standoff,
             rejected=dict(zip(REJECT_REASONS, counts.tolist(), strict=True)),
             hits=hits,
-            accepted=accepted,
         )
 
     def _visible_from(self, camera: np.ndarray, points: np.ndarray, normals: np.ndarray) -> np.ndarray:

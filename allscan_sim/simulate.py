@@ -343,7 +343,8 @@ def scan_frames(
     (and do not collide), appending their points to ``writer``. ``hit_stride`` > 0 keeps every
     hit_stride-th ray hit per line for drawing the laser lines; ``progress(1)`` per frame."""
     caster = RayCaster(cell, scanner)
-    frames = np.asarray([f for f in frames if trajectory.reachable[f]], dtype=int)
+    frames = np.asarray(frames, dtype=int)
+    frames = frames[trajectory.reachable[frames]]
     collision = np.zeros(len(frames), dtype=bool)
     accepted = np.zeros(len(frames), dtype=np.int64)
     rejected = np.zeros((len(frames), len(REJECT_REASONS)), dtype=np.int64)
