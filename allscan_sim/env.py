@@ -57,10 +57,9 @@ import numpy as np
 from dm_env import specs
 
 from . import coverage, kinematics
-from .cell import Cell
-from .cloud import CloudWriter, open_cloud, records
+from .cloud import CloudWriter, open_cloud, xyz
 from .paths import Orientations, Waypoints, project_down, tool_poses
-from .runner import HIT_STRIDE, Run
+from .runner import CLOUD_FILE, HIT_STRIDE, Run, build_cell, evaluate
 from .scanner import REJECT_REASONS, RayCaster
 from .scenario import Scenario
 from .simulate import (
@@ -71,8 +70,8 @@ from .simulate import (
     ScanResult,
     Trajectory,
     WaypointPlan,
-    contacts,
     plan_waypoints,
+    scan_frames,
     solve_frames,
 )
 from .surfaces import MeshSurface, Sphere
@@ -133,9 +132,7 @@ class _MeshChart:
         self.top = float(mesh.mesh.bounds[1, 2]) + 1.0
 
     def _project(self, xy: np.ndarray):
-        origins = np.c_[xy, np.full(len(xy), self.top)]
-        points, normals, hit = project_down(self.surface, origins)
-        return points, normals, hit
+        return project_down(self.surface, np.c_[xy, np.full(len(xy), self.top)])
 
     @staticmethod
     def _travel(normals: np.ndarray, heading: np.ndarray) -> np.ndarray:
@@ -252,12 +249,8 @@ class ScanEnv(dm_env.Environment):
         if max_steps < 1:
             raise ValueError(f"max_steps: {max_steps} must be >= 1")
         self.scenario, self.mode = scenario, mode
-        self.surface = scenario.surface()
-        self.scanner = scenario.scanner()
+        self.surface, self.scanner, self.cell = build_cell(scenario)
         self.target = scenario.target(self.surface)
-        self.cell = Cell.with_part(
-            self.surface, standoff=self.scanner.standoff, camera_offsets=self.scanner.camera_offsets()
-        )
         self.caster = RayCaster(self.cell, self.scanner)
         self.speed = scenario.speed
         self.frame_spacing = self.speed / self.scanner.frame_rate  # m between scan frames of a pass
@@ -271,12 +264,16 @@ class ScanEnv(dm_env.Environment):
         else:
             self.chart = _MeshChart(self.surface, self.frame_spacing)
         self.cell_coordinates = self.chart.coordinates(self.target.centers)  # (M, 2) in (u, v)
-        self.cell_areas = self.target.areas.copy()  # (M,) m²
         self._action_spec = self._make_action_spec(max_pass_length)
         self._lower, self._upper = self._action_spec.minimum, self._action_spec.maximum
         self._observation_spec = self._make_observation_spec()
         self._reset_state()
         self._fresh = True  # the next step() is a reset()
+
+    @property
+    def cell_areas(self) -> np.ndarray:
+        """(M,) m², the area of each target cell (the coverage map's entries)."""
+        return self.target.areas
 
     # -- specs -----------------------------------------------------------------------------
     def _make_action_spec(self, max_pass_length: float) -> specs.BoundedArray:
@@ -453,28 +450,15 @@ class ScanEnv(dm_env.Environment):
             exists = np.isfinite(kinematics.ik(poses, "beam", standoff=standoff)[..., 0]).any(axis=-1)
             return self._refused(a, "unreachable", "joint_limits" if exists.all() else "workspace", path)
         n = len(tr.q)
-        accepted = np.zeros(n, np.int64)
-        rejected = np.zeros((n, len(REJECT_REASONS)), np.int64)
-        points, cloud, hits, rays0 = [], [], {}, self.caster.rays_cast
-        for k in range(n):
-            self.cell.set_joints(tr.q[k])
-            found = contacts(self.cell)
-            if found:
-                return self._refused(a, "collision", "/".join(found[0][:2]), path)
-            if not tr.scanning[k]:
-                continue
-            scan = self.caster.scan(self.frame + k)
-            accepted[k] = len(scan.points)
-            rejected[k] = [scan.rejected[r] for r in REJECT_REASONS]
-            points.append(scan.points)
-            if keep and self.log:
-                cloud.append(
-                    records(scan.points, scan.normals, scan.incidence, scan.standoff_error, self.frame + k)
-                )
-                if self.keep_hits:
-                    per_line = scan.hits.reshape(self.scanner.lines, self.scanner.points_per_line, 3)
-                    hits[self.frame + k] = per_line[:, ::HIT_STRIDE].astype(np.float32)
-        cells = self.target.locate(np.concatenate(points))
+        cloud: list[np.ndarray] = []
+        scans = scan_frames(
+            self.cell, tr, self.scanner, range(n), writer=cloud, caster=self.caster, first_frame=self.frame,
+            hit_stride=HIT_STRIDE if keep and self.log and self.keep_hits else 0, stop_at_collision=True,
+        )  # fmt: skip
+        if scans.collisions:
+            _, body, other, _ = scans.collisions[0]
+            return self._refused(a, "collision", f"{body}/{other}", path)
+        cells = self.target.locate(xyz(np.concatenate(cloud)))
         counts = self.counts + np.bincount(cells[cells >= 0], minlength=len(self.target))
         before, after = self.counts >= self.need, counts >= self.need
         new_area = float(self.target.areas[after & ~before].sum())
@@ -492,10 +476,10 @@ class ScanEnv(dm_env.Environment):
             move_seconds=move_seconds,
             frames=n,
             scan_frames=len(scan_idx),
-            points=int(accepted.sum()),
+            points=int(scans.accepted.sum()),
         )
         return _Simulated(
-            preview, a, path, tr, counts, cloud, accepted, rejected, hits, self.caster.rays_cast - rays0
+            preview, a, path, tr, counts, cloud, scans.accepted, scans.rejected, scans.hits, scans.rays_cast
         )
 
     def _commit(self, s: _Simulated) -> None:
@@ -563,7 +547,7 @@ class ScanEnv(dm_env.Environment):
         wp_parts, orient, status, reason, pieces = [], [], [], [], []
         first_wp, run = 0, -1
         accepted, rejected, hits, rays = [], [], {}, 0
-        cloud_path = Path(workdir) / "cloud.bin"
+        cloud_path = Path(workdir) / CLOUD_FILE
         writer = CloudWriter(cloud_path)
         try:
             for step, s in enumerate(self._episode):
@@ -616,15 +600,9 @@ class ScanEnv(dm_env.Environment):
         status = np.concatenate(status)
         choice = np.where(status == WAYPOINT_STATUSES.index("unreachable"), -1, np.arange(len(status)))
         plan = WaypointPlan(orientations, choice, status, np.concatenate(reason).astype(str))
-        if pieces:
-            trajectory = Trajectory(*(np.concatenate(column) for column in zip(*pieces, strict=True)))
-            accepted, rejected = np.concatenate(accepted), np.concatenate(rejected)
-        else:
-            trajectory = Trajectory(
-                np.zeros((0, 6)), np.zeros(0), np.zeros(0), np.zeros(0, bool), np.zeros(0, int),
-                np.zeros(0, int), np.zeros((0, 4, 4)),
-            )  # fmt: skip
-            accepted, rejected = np.zeros(0, np.int64), np.zeros((0, len(REJECT_REASONS)), np.int64)
+        trajectory = Trajectory.join(pieces)
+        accepted = np.concatenate([np.zeros(0, np.int64), *accepted])
+        rejected = np.concatenate([np.zeros((0, len(REJECT_REASONS)), np.int64), *rejected])
         frames = len(trajectory.q)
         scans = FrameScans(
             np.arange(frames),
@@ -639,18 +617,12 @@ class ScanEnv(dm_env.Environment):
         result = ScanResult(
             waypoints, plan, trajectory, scans, open_cloud(cloud_path), status, {"env_steps": self._wall}
         )
-        point_cells = coverage.locate_cloud(self.target, result.cloud)
-        metrics = coverage.metrics(
-            result, self.target, point_cells, surface=self.surface, min_points_per_cell=self.need,
-            speed=self.speed, noise=self.scanner.noise, wall_time=self._wall,
-            point_label=self.scenario.describe_points(self.surface),
+        run = evaluate(
+            self.scenario, self.surface, self.scanner, self.target, self.cell, result, cloud_path, owner,
+            wall_time=self._wall,
         )  # fmt: skip
-        metrics["environment"] = self.summary()
-        checks = self.scenario.checks().evaluate(metrics)
-        return Run(
-            self.scenario, self.surface, self.target, self.cell, result, metrics, checks, cloud_path,
-            point_cells, owner,
-        )  # fmt: skip
+        run.metrics["environment"] = self.summary()
+        return run
 
 
 def path_actions(env: ScanEnv) -> np.ndarray:

@@ -22,6 +22,7 @@ import numpy as np
 from . import coverage, outputs
 from .cell import Cell
 from .cloud import CloudWriter, open_cloud, write_ply
+from .scanner import LaserLineScanner
 from .scenario import Scenario
 from .simulate import FrameScans, ScanResult, Trajectory, assemble, merge_scans, plan_trajectory, scan_frames
 from .surfaces import MeshSurface, Sphere, TargetCells
@@ -61,22 +62,22 @@ class Run:
         }
 
 
-def _build(scenario: Scenario) -> tuple[Sphere | MeshSurface, Cell]:
+def build_cell(scenario: Scenario) -> tuple[Sphere | MeshSurface, LaserLineScanner, Cell]:
+    """The part, the scanner and the cell (robot, scanner sites, part) of ``scenario``."""
     surface = scenario.surface()
     scanner = scenario.scanner()
-    return surface, Cell.with_part(
-        surface, standoff=scanner.standoff, camera_offsets=scanner.camera_offsets()
-    )
+    cell = Cell.with_part(surface, standoff=scanner.standoff, camera_offsets=scanner.camera_offsets())
+    return surface, scanner, cell
 
 
 def _scan_part(
     scenario: Scenario, trajectory: Trajectory, frames: np.ndarray, path: Path, hit_stride: int
 ) -> FrameScans:
     """Worker: build the cell of ``scenario`` and scan ``frames`` into the cloud file ``path``."""
-    _, cell = _build(scenario)
+    _, scanner, cell = build_cell(scenario)
     writer = CloudWriter(path)
     try:
-        return scan_frames(cell, trajectory, scenario.scanner(), frames, writer=writer, hit_stride=hit_stride)
+        return scan_frames(cell, trajectory, scanner, frames, writer=writer, hit_stride=hit_stride)
     finally:
         writer.close()
 
@@ -100,8 +101,7 @@ def run_scenario(
     if workdir is None:
         owner = tempfile.TemporaryDirectory(prefix="allscan-")
         workdir = Path(owner.name)
-    surface, cell = _build(scenario)
-    scanner = scenario.scanner()
+    surface, scanner, cell = build_cell(scenario)
     target = scenario.target(surface)
     waypoints = scenario.waypoints(surface, scanner, target)
     setup = time.perf_counter() - start
@@ -135,11 +135,38 @@ def run_scenario(
     if workers > 1:
         wall["scan_elapsed"] = time.perf_counter() - t_scan  # the stage times above are summed over workers
     result = assemble(waypoints, plan, trajectory, scans, open_cloud(cloud_path), wall)
+    return evaluate(
+        scenario,
+        surface,
+        scanner,
+        target,
+        cell,
+        result,
+        cloud_path,
+        owner,
+        wall_time=time.perf_counter() - start,
+    )
+
+
+def evaluate(
+    scenario: Scenario,
+    surface: Sphere | MeshSurface,
+    scanner: LaserLineScanner,
+    target: TargetCells,
+    cell: Cell,
+    result: ScanResult,
+    cloud_path: Path,
+    owner: tempfile.TemporaryDirectory | None = None,
+    *,
+    wall_time: float,
+) -> Run:
+    """The metrics and checks of ``result`` (its cloud streamed to ``cloud_path``; ``owner``, if
+    any, the temporary directory holding it) as a Run; ``wall_time`` (s) is what simulating took."""
     t0 = time.perf_counter()
     point_cells = coverage.locate_cloud(target, result.cloud)
     metrics = coverage.metrics(
         result, target, point_cells, surface=surface, min_points_per_cell=scenario.min_points_per_cell,
-        speed=scenario.speed, noise=scanner.noise, wall_time=time.perf_counter() - start,
+        speed=scenario.speed, noise=scanner.noise, wall_time=wall_time,
         point_label=scenario.describe_points(surface),
     )  # fmt: skip
     metrics["wall_time_s"]["metrics"] = time.perf_counter() - t0

@@ -201,6 +201,14 @@ class Trajectory:
     def reachable(self) -> np.ndarray:
         return np.isfinite(self.q[:, 0])
 
+    @classmethod
+    def join(cls, pieces: list[tuple]) -> Trajectory:
+        """The pieces (each the seven columns, in field order) one after another; none: empty."""
+        if not pieces:
+            i, f = np.zeros(0, int), np.zeros(0)
+            return cls(np.zeros((0, 6)), f, f, np.zeros(0, bool), i, i, np.zeros((0, 4, 4)))
+        return cls(*(np.concatenate(column) for column in zip(*pieces, strict=True)))
+
 
 def solve_frames(
     frames: FramePoses,
@@ -271,18 +279,7 @@ def solve_frames(
             )
         )
         clock, q_last = times[-1], chosen[idx[ok][-1]]
-    if not pieces:
-        empty = np.zeros(0)
-        return Trajectory(
-            np.zeros((0, 6)),
-            empty,
-            empty,
-            empty.astype(bool),
-            empty.astype(int),
-            empty.astype(int),
-            np.zeros((0, 4, 4)),
-        )
-    return Trajectory(*(np.concatenate(column) for column in zip(*pieces, strict=True)))
+    return Trajectory.join(pieces)
 
 
 def _timing(
@@ -335,14 +332,22 @@ def scan_frames(
     scanner: LaserLineScanner,
     frames,
     *,
-    writer: CloudWriter,
+    writer: CloudWriter | list,
     hit_stride: int = 0,
     progress: Callable[[int], None] | None = None,
+    caster: RayCaster | None = None,
+    first_frame: int = 0,
+    stop_at_collision: bool = False,
 ) -> FrameScans:
     """Collision check every reachable frame of ``frames`` (ascending) and scan those that scan
-    (and do not collide), appending their points to ``writer``. ``hit_stride`` > 0 keeps every
-    hit_stride-th ray hit per line for drawing the laser lines; ``progress(1)`` per frame."""
-    caster = RayCaster(cell, scanner)
+    (and do not collide), appending their points' records to ``writer``. ``hit_stride`` > 0 keeps
+    every hit_stride-th ray hit per line for drawing the laser lines; ``progress(1)`` per frame.
+
+    Frame f is scanned as episode frame ``first_frame + f`` (its noise, its records, its hits'
+    key); ``caster`` reuses a RayCaster of ``cell``; ``stop_at_collision`` ends the scan at the
+    first colliding frame (the last of the returned frames)."""
+    caster = caster or RayCaster(cell, scanner)
+    rays_before = caster.rays_cast
     frames = np.asarray(frames, dtype=int)
     frames = frames[trajectory.reachable[frames]]
     collision = np.zeros(len(frames), dtype=bool)
@@ -351,28 +356,42 @@ def scan_frames(
     collisions: list[tuple[int, str, str, float]] = []
     hits = {}
     t_kin = t_ray = 0.0
+    end = len(frames)
     for k, f in enumerate(frames):
         t1 = time.perf_counter()
         cell.set_joints(trajectory.q[f])
         found = contacts(cell)
         t2 = time.perf_counter()
         t_kin += t2 - t1
+        index = first_frame + int(f)
         if found:
             collision[k] = True
-            collisions.extend((int(f), *c) for c in found)
+            collisions.extend((index, *c) for c in found)
+            if stop_at_collision:
+                end = k + 1
+                break
         elif trajectory.scanning[f]:
-            frame = caster.scan(int(f))
-            writer.append(records(frame.points, frame.normals, frame.incidence, frame.standoff_error, int(f)))
+            frame = caster.scan(index)
+            writer.append(records(frame.points, frame.normals, frame.incidence, frame.standoff_error, index))
             accepted[k] = len(frame.points)
             rejected[k] = [frame.rejected[r] for r in REJECT_REASONS]
             if hit_stride:
                 per_line = frame.hits.reshape(scanner.lines, scanner.points_per_line, 3)
-                hits[int(f)] = per_line[:, ::hit_stride].astype(np.float32)
+                hits[index] = per_line[:, ::hit_stride].astype(np.float32)
         t_ray += time.perf_counter() - t2
         if progress is not None:
             progress(1)
     seconds = {"kinematics_collision": t_kin, "rays": t_ray}
-    return FrameScans(frames, collision, collisions, accepted, rejected, caster.rays_cast, hits, seconds)
+    return FrameScans(
+        frames[:end],
+        collision[:end],
+        collisions,
+        accepted[:end],
+        rejected[:end],
+        caster.rays_cast - rays_before,
+        hits,
+        seconds,
+    )
 
 
 def merge_scans(parts: list[FrameScans]) -> FrameScans:
