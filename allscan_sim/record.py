@@ -315,7 +315,7 @@ def _log_cell(rec: rr.RecordingStream, run: Run) -> None:
 
 def _log_path(rec: rr.RecordingStream, run: Run) -> None:
     wp = run.result.waypoints
-    strips = [wp.points[wp.pass_index == k] for k in np.unique(wp.pass_index)]
+    strips = np.split(wp.points, np.flatnonzero(np.diff(wp.pass_index)) + 1) if len(wp.points) else []
     rec.log(f"{WORLD}/path", rr.LineStrips3D(strips, colors=[(90, 170, 255)], radii=-1.0), static=True)
     rec.log(
         f"{WORLD}/waypoints",
@@ -413,20 +413,18 @@ def _log_part(rec: rr.RecordingStream, run: Run, covered_at: np.ndarray) -> None
         np.searchsorted(tr.time, np.arange(0.0, tr.time[-1], PART_KEYFRAME_S)).clip(0, count - 1)
     )
     keys = np.unique(np.append(keys, count - 1))
-    inside = cell_of_vertex >= 0
-    cell_density = colormap(density, low, high, GREENS)
-    colors = []
-    for f in keys:
-        c = np.tile(np.array(OUTSIDE, dtype=np.uint8), (len(mesh.vertices), 1))
-        cell = cell_of_vertex[inside]
-        done = (covered_at[cell] >= 0) & (covered_at[cell] <= f)
-        c[np.flatnonzero(inside)[done]] = cell_density[cell[done]]
-        c[np.flatnonzero(inside)[~done]] = MISSED
-        colors.append(c)
+    inside = np.flatnonzero(cell_of_vertex >= 0)
+    cell = cell_of_vertex[inside]
+    at = covered_at[cell]
+    done = (at >= 0) & (at <= keys[:, None])  # (keys, vertices inside)
+    colors = np.tile(np.array(OUTSIDE, dtype=np.uint8), (len(keys), len(mesh.vertices), 1))
+    colors[:, inside] = np.where(
+        done[..., None], colormap(density, low, high, GREENS)[cell], np.array(MISSED, dtype=np.uint8)
+    )
     rec.send_columns(
         f"{WORLD}/part",
         indexes=[rr.TimeColumn("frame", sequence=keys), rr.TimeColumn("scan_time", duration=tr.time[keys])],
-        columns=rr.Mesh3D.columns(vertex_colors=np.concatenate(colors)).partition(
+        columns=rr.Mesh3D.columns(vertex_colors=colors.reshape(-1, 3)).partition(
             [len(mesh.vertices)] * len(keys)
         ),
     )
