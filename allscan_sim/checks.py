@@ -27,13 +27,15 @@ class CheckResult:
 
 @dataclass(frozen=True)
 class Checks:
-    """Pass/fail thresholds (SI / fractions). A check fails when its value is on the wrong side."""
+    """Pass/fail thresholds (SI / fractions). A check fails when its value is on the wrong side.
+    Results are in the units of their names (``max_hole_mm2``: mm²)."""
 
     min_coverage: float
     max_unreachable: int
     max_collisions: int
     min_density_per_mm2: float
     min_points: int
+    max_hole_area: float  # m², the largest hole (unsampled region) allowed
 
     def evaluate(self, metrics: Metrics) -> tuple[CheckResult, ...]:
         """Every check against ``metrics``, in the order of the fields."""
@@ -43,6 +45,7 @@ class Checks:
             "max_collisions": (metrics.collisions.frames, self.max_collisions, "<="),
             "min_density_per_mm2": (metrics.density_per_mm2.p5, self.min_density_per_mm2, ">="),
             "min_points": (metrics.points, self.min_points, ">="),
+            "max_hole_mm2": (metrics.holes.largest_mm2, self.max_hole_area * 1e6, "<="),
         }
         return tuple(
             CheckResult(

@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import config, outputs, pipeline, report, scanning, viewer
+from . import config, junit, outputs, pipeline, report, scanning, viewer
 from .errors import AllscanError
 from .estimate import MAX_POINTS
 from .scenario import Scenario
@@ -44,7 +44,11 @@ outputs (in --out DIR, written atomically):
   cloud.ply     accepted points (m, world frame) with normal, incidence, stand-off error, frame
   joints.csv    per frame: time, q1..q6 (deg, DH), FANUC J3, waypoint and its status
   waypoints.csv per waypoint: position, normal, status, tilt and roll used, why unreachable
+  cells.csv     per target cell: area, points, density, sampled fraction, deviation
+  coverage.png  the target coloured by coverage, holes marked
+  report.md     summary, checks, holes, deviation and the picture
   scan.rrd      Rerun recording (skip with --no-rrd)
+  --junit FILE  the checks as JUnit XML (one test suite per scenario), for CI test reporters
 
 exit codes: 0 all checks passed, 1 a check failed, 2 invalid input (or a run beyond its
             budget), 70 internal error, 74 input/output error (disk full, unwritable),
@@ -96,6 +100,13 @@ def build_parser() -> argparse.ArgumentParser:
         "side by side (results are identical to --workers 1)",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    run.add_argument(
+        "--junit",
+        type=Path,
+        metavar="FILE",
+        help="also write the checks as JUnit XML to FILE (one test suite per scenario, one test case "
+        "per check), for the test reporters of GitLab, Jenkins and GitHub",
+    )
     run.add_argument(
         "--dry-run",
         action="store_true",
@@ -158,8 +169,9 @@ def _run_one(
     workers: int,
     show_progress: bool,
     max_points: int,
-) -> tuple[str, list[str]]:
-    """Run one job, staged in ``staging``, into ``out_dir``; its summary and its failed checks."""
+) -> tuple[str, list[str], junit.Suite]:
+    """Run one job, staged in ``staging``, into ``out_dir``; its summary, its failed checks and
+    its JUnit suite."""
     progress, close = _progress(show_progress)
     try:
         run = pipeline.run(
@@ -178,7 +190,7 @@ def _run_one(
 
         writer = record.write_recording
     files = outputs.write_run(run, out_dir, staging=staging, recording=writer)
-    return report.summary(run, files), run.failed
+    return report.summary(run, files), run.failed, junit.Suite.of(run)
 
 
 def _run(args) -> int:
@@ -195,6 +207,11 @@ def _run(args) -> int:
             f"scenario: file names must differ, they name the output folders: {', '.join(names)}"
         )
     outputs.check_output_dir(args.out)
+    if args.junit is not None:
+        outputs.check_junit_path(args.junit)
+        for scenario in scenarios:
+            if any(Path(args.junit).resolve() == Path(f).resolve() for f in scenario.inputs()):
+                raise AllscanError(f"--junit: {args.junit} would overwrite the input {args.junit}")
     plans = [pipeline.plan(job, max_points=args.max_points) for job in jobs]
     for planned in plans:
         if args.dry_run:
@@ -217,9 +234,11 @@ def _run(args) -> int:
     options = {"recording": recording, "max_points": args.max_points}
     failed: list[str] = []
     written: list[str] = []
+    suites: list[junit.Suite] = []
 
-    def finished(name: str, folder: Path, summary: str, failures: list[str]) -> None:
+    def finished(name: str, folder: Path, summary: str, failures: list[str], suite: junit.Suite) -> None:
         written.append(f"{name} ({folder})")
+        suites.append(suite)
         if not args.quiet:
             _print(summary)
         failed.extend(f"{name}: {f}" if len(jobs) > 1 else f for f in failures)
@@ -256,6 +275,10 @@ def _run(args) -> int:
         elif written:
             exc.add_note(f"the outputs were written to {dirs[0]}")
         raise
+    if args.junit is not None:
+        outputs.write_junit(args.junit, suites)
+        if not args.quiet:
+            _print(f"wrote {args.junit}")
     if failed:
         print(f"allscan: checks failed: {', '.join(failed)}", file=sys.stderr)
         return EXIT_CHECK_FAILED

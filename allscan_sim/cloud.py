@@ -23,9 +23,14 @@ RECORD = np.dtype(
         ("incidence_deg", "<f4"),  # laser ray vs normal
         ("standoff_error_mm", "<f4"),  # depth along the scanner axis minus the stand-off
         ("frame", "<i4"),  # trajectory frame index
+        ("face", "<i4"),  # the part's triangle the ray hit (-1: a primitive part, or not known)
+        # Filled in by the evaluation (pipeline.evaluate), after the scan:
+        ("sigma_mm", "<f4"),  # predicted sigma of the point's error along the normal (error model)
+        ("deviation_mm", "<f4"),  # signed distance to the nominal part, + outside (cloud-to-mesh)
+        ("quality", "u1"),  # 0 qualified; else the first quality limit it fails (quality.Exclusion)
     ]
 )  # fmt: skip
-PLY_TYPES = {"<f8": "double", "<f4": "float", "<i4": "int"}
+PLY_TYPES = {"<f8": "double", "<f4": "float", "<i4": "int", "|u1": "uchar"}
 CHUNK = 1 << 20  # records per chunk when a pass must touch every point
 
 
@@ -57,23 +62,29 @@ class CloudWriter:
         self._file.close()
 
 
-def records(points, normals, incidence, standoff_error, frame: int) -> np.ndarray:
-    """Records of one frame's points (SI inputs: m, rad, m)."""
+def records(points, normals, incidence, standoff_error, frame: int, faces=None) -> np.ndarray:
+    """Records of one frame's points (SI inputs: m, rad, m); ``faces`` (K,) the hit triangles
+    (None: -1). The evaluation's fields start as NaN (sigma, deviation) and 0 (quality)."""
     out = np.empty(len(points), dtype=RECORD)
     out["x"], out["y"], out["z"] = points.T
     out["nx"], out["ny"], out["nz"] = normals.T
     out["incidence_deg"] = np.degrees(incidence)
     out["standoff_error_mm"] = standoff_error * 1e3
     out["frame"] = frame
+    out["face"] = -1 if faces is None else faces
+    out["sigma_mm"] = np.nan
+    out["deviation_mm"] = np.nan
+    out["quality"] = 0
     return out
 
 
-def open_cloud(path: Path) -> np.ndarray:
-    """The records of a raw cloud file, memory-mapped read-only (empty array if none)."""
+def open_cloud(path: Path, *, writable: bool = False) -> np.ndarray:
+    """The records of a raw cloud file, memory-mapped read-only (``writable``: read-write, for
+    the evaluation to fill in its fields in place); an empty array if none."""
     path = Path(path)
     if path.stat().st_size == 0:
         return np.zeros(0, dtype=RECORD)
-    return np.memmap(path, dtype=RECORD, mode="r")
+    return np.memmap(path, dtype=RECORD, mode="r+" if writable else "r")
 
 
 def chunks(cloud: np.ndarray, size: int = CHUNK) -> Iterator[np.ndarray]:

@@ -120,9 +120,49 @@ SCHEMA: dict[str, dict[str, Key | dict]] = {
         "seed": Key("int", 1, "seed of the noise", low=0, high=2**63 - 1),
     },
     "target": {
-        "cell_mm": Key("float", 20.0, "size of the equal-area target cells", low=1, high=1000),
-        "min_points_per_cell": Key(
-            "int", 10, "points a cell needs to count as covered", low=1, high=1_000_000
+        "cell_mm": Key("float", 20.0, "size of the target cells coverage is reported in", low=1, high=1000),
+        "max_gap_mm": Key(
+            "float",
+            3.0,
+            "a surface point is sampled when a qualified point lies within this distance",
+            low=0.2,
+            high=100,
+        ),
+        "min_hole_mm2": Key(
+            "float", 25.0, "holes (unsampled regions) from this area on are listed", low=0, high=1e8
+        ),
+        "max_sigma_mm": Key(
+            "float",
+            0.1,
+            "qualified points: predicted sigma (scanner error model, along the normal) at most",
+            low=0,
+            high=10,
+            open_low=True,
+        ),
+        "max_incidence_deg": Key(
+            "float",
+            50.0,
+            "qualified points: laser incidence angle at most",
+            low=0,
+            high=90,
+            open_low=True,
+            open_high=True,
+        ),
+        "max_depth_offset": Key(
+            "float",
+            0.8,
+            "qualified points: |depth - stand-off| in half depths of field at most (1: the whole band)",
+            low=0,
+            high=1,
+            open_low=True,
+        ),
+        "tolerance_mm": Key(
+            "float",
+            0.1,
+            "deviation from the part: the share of points within +-tolerance is reported",
+            low=0,
+            high=100,
+            open_low=True,
         ),
         "beta_max_deg": Key(
             "float", 45.0, "sphere: polar cap to cover", low=0, high=180, open_low=True, only="sphere"
@@ -157,7 +197,15 @@ SCHEMA: dict[str, dict[str, Key | dict]] = {
         "min_points": Key(
             "int", 1, "accepted points at least (a run that measures nothing fails)", low=0, high=10**12
         ),
+        "max_hole_mm2": Key(
+            "float", 1000.0, "area of the largest hole (unsampled region) at most", low=0, high=1e12
+        ),
     },
+}
+# Keys of earlier versions, and what took their place.
+RETIRED = {
+    "target.min_points_per_cell": "coverage now counts the area within target.max_gap_mm of a "
+    "qualified point (see the README's Coverage); remove the key",
 }
 
 
@@ -284,6 +332,8 @@ def _table(name: str, given: Any, schema: dict, component_type: str) -> dict:
         and (s.get("_only") if isinstance(s, dict) else s.only) in (None, component_type)
     }
     for key in given:
+        if f"{name}.{key}" in RETIRED:
+            raise ScenarioError(f"{name}.{key}: no longer a key: {RETIRED[f'{name}.{key}']}")
         if key not in applicable:
             if key in schema and not key.startswith("_"):
                 raise ScenarioError(f"{name}.{key}: does not apply to component.type = {component_type!r}")

@@ -3,7 +3,10 @@
 MuJoCo's ``mj_multiRay`` walks its mesh BVH at about 0.3 million rays/s on an 82k-face mesh
 here, Embree at 2-3 million (BENCHMARKS.md), so for mesh parts the scanner asks Embree for
 the part and MuJoCo for everything else (robot, scanner, floor), and keeps the nearer hit.
-Embree works in single precision: hit distances agree with MuJoCo's within 1e-6 m (tested).
+Embree works in single precision; each hit's distance is then recomputed in double precision on
+the plane of the triangle Embree found, so a hit lies on its triangle to ~1e-15 m (a measured
+point's deviation from the part is then the noise alone). Distances agree with MuJoCo's within
+1e-6 m (tested).
 embreex is imported on first use (a primitive part never needs it); where it has no wheel,
 MuJoCo casts against the mesh itself.
 """
@@ -39,10 +42,12 @@ class MeshIntersector:
             indices=np.ascontiguousarray(faces, dtype=np.int32),
         )
         self.face_normals = np.asarray(face_normals, dtype=float)
+        self._corner = np.asarray(vertices, dtype=float)[np.asarray(faces)[:, 0]]  # (F, 3)
 
     def cast(self, origin: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Rays from ``origin`` (3,) along unit ``directions`` (n, 3): (distance (n,), face (n,),
-        outward face normal (n, 3)); distance is +inf and face -1 where a ray misses."""
+        outward face normal (n, 3)); distance is +inf and face -1 where a ray misses. The
+        distance is Embree's, refined in double precision on the hit triangle's plane."""
         n = len(directions)
         origins = np.broadcast_to(np.asarray(origin, dtype=np.float32), (n, 3))
         hit = self._scene.run(
@@ -50,6 +55,9 @@ class MeshIntersector:
         )
         face = hit["primID"].astype(np.int64)
         missed = face < 0
-        distance = np.where(missed, np.inf, hit["tfar"].astype(float))
-        normal = self.face_normals[np.where(missed, 0, face)]
-        return distance, np.where(missed, -1, face), normal
+        safe = np.where(missed, 0, face)
+        normal = self.face_normals[safe]
+        along = np.einsum("ij,ij->i", directions, normal)
+        exact = np.einsum("ij,ij->i", self._corner[safe] - origin, normal) / np.where(along == 0, 1.0, along)
+        distance = np.where(np.abs(along) > 1e-9, exact, hit["tfar"].astype(float))
+        return np.where(missed, np.inf, distance), np.where(missed, -1, face), normal

@@ -8,15 +8,18 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .checks import Checks
+from .coverage import CoverageRule, Samples
 from .paths import Waypoints
+from .quality import QualityLimits
 from .scanner import LaserLineScanner
 from .surfaces import Surface, TargetCells
 
 
 @dataclass(frozen=True)
 class ScanJob:
-    """The part, its target cells, the scanner, the path's waypoints and how to drive it, the
-    coverage rule and the checks. ``document`` is the resolved scenario it was built from (file
+    """The part, its target cells and their coverage samples, the scanner, the path's waypoints
+    and how to drive it, the quality limits of a point, the coverage rule, the deviation
+    tolerance and the checks. ``document`` is the resolved scenario it was built from (file
     units), carried into metrics.json as the run's provenance."""
 
     name: str
@@ -27,6 +30,9 @@ class ScanJob:
     speed: float  # m/s along the path
     max_tilt: float  # rad, largest tilt from the normal the planner searches
     waypoint_spacing: float  # m between waypoints of a path (the environment's episodes use it too)
-    min_points_per_cell: int
+    quality: QualityLimits
+    coverage: CoverageRule
+    samples: Samples  # the target's surface samples, coverage.rule.sample_spacing apart
+    tolerance: float  # m, deviation from the part: the share of points within +-tolerance
     checks: Checks
     document: Mapping[str, Any] = field(default_factory=dict, repr=False)

@@ -3,8 +3,15 @@
 All inputs SI; ``Metrics.to_json()`` is the ``metrics`` block of metrics.json, with units in its
 key names (mm, deg, s). Definitions:
 
-- coverage: area fraction of the target cells holding at least ``min_points_per_cell`` points;
-- density: points per mm² of each covered cell (median and 5th percentile over covered cells);
+- qualified points: those meeting the target's quality limits (``quality``), counted by the
+  first limit the others fail;
+- coverage: the fraction of the target's area within ``max_gap`` of a qualified point
+  (``coverage``: measured on surface samples, independent of the target cells); a cell is
+  covered when all of it is;
+- holes: the connected unsampled regions, with area, width, centre and the waypoints nearest
+  to it; the largest, and those from ``min_hole_mm2`` on, are listed;
+- density: qualified points per mm² of each covered cell (median and 5th percentile);
+- deviation: each point's signed distance to the nominal part (``deviation``);
 - incidence, stand-off error: mean, 95th percentile and max over the accepted points;
 - joint speed: per joint the largest speed between reachable frames as a fraction of its limit;
 - scan time: scanned path length / speed plus the slowdowns; travel time: the rest;
@@ -23,11 +30,17 @@ import numpy as np
 
 from . import kinematics
 from .cloud import CHUNK, xyz
+from .coverage import COVERED, CoverageRule, Holes, Samples
+from .deviation import Deviation
 from .fitting import SphereFit
 from .paths import Waypoints
 from .planning import WAYPOINT_STATUSES, Trajectory, WaypointOutcome, WaypointStatus
+from .quality import EXCLUSIONS, QualityLimits
 from .scanning import FrameScans
 from .surfaces import Surface, TargetCells
+
+MAX_HOLES_LISTED = 50  # holes named in metrics.json (the count says how many there are)
+NEAREST_WAYPOINTS = 3  # waypoints named with each hole
 
 
 def locate_cloud(target: TargetCells, cloud: np.ndarray) -> np.ndarray:
@@ -39,12 +52,8 @@ def locate_cloud(target: TargetCells, cloud: np.ndarray) -> np.ndarray:
 
 
 def cell_counts(target: TargetCells, point_cells: np.ndarray) -> np.ndarray:
-    """Accepted points per target cell (M,), from each point's cell (-1: outside)."""
+    """Points per target cell (M,), from each point's cell (-1: outside)."""
     return np.bincount(point_cells[point_cells >= 0], minlength=len(target))
-
-
-def coverage_fraction(target: TargetCells, counts: np.ndarray, min_points: int) -> float:
-    return float(target.areas[counts >= min_points].sum() / target.area)
 
 
 @dataclass(frozen=True)
@@ -73,7 +82,8 @@ class StandoffError(Stats):
 
 @dataclass(frozen=True)
 class Density:
-    """Points per mm² of the covered cells: median and 5th percentile (0 when none is covered)."""
+    """Qualified points per mm² of the covered cells: median and 5th percentile (0 when none is
+    covered)."""
 
     median: float
     p5: float
@@ -154,6 +164,61 @@ class SphereFitMetrics:
 
 
 @dataclass(frozen=True)
+class Qualified:
+    """The accepted points that meet the target's quality limits, and why the others do not
+    (each counted under the first limit it fails, in this order)."""
+
+    points: int
+    excluded: Mapping[str, int]  # sigma, incidence, depth_of_field
+    max_sigma_mm: float
+    max_incidence_deg: float
+    max_depth_offset: float
+
+
+@dataclass(frozen=True)
+class CoverageSamples:
+    """How coverage was measured: the gap, the samples and the target cells' areas."""
+
+    max_gap_mm: float
+    sample_spacing_mm: float
+    samples: int
+    cell_area_mm2: Mapping[str, float]  # min, median, max over the target cells
+
+
+@dataclass(frozen=True)
+class NearbyWaypoint:
+    waypoint: int
+    pass_: int
+    status: str
+    distance_mm: float
+
+
+@dataclass(frozen=True)
+class HoleEntry:
+    """One hole: its area, its width (the largest disc that fits in it), its centre (the point
+    farthest from the sampled surface) and the waypoints nearest to it."""
+
+    area_mm2: float
+    width_mm: float
+    center: Mapping[str, Any]  # Surface.describe: position_mm (and alpha_deg, beta_deg on a sphere)
+    nearest_waypoints: tuple[NearbyWaypoint, ...]
+
+
+@dataclass(frozen=True)
+class HoleSummary:
+    """The target's holes: how many, their total area, the largest, and the list of those of at
+    least ``min_listed_mm2`` (largest first, at most MAX_HOLES_LISTED; ``not_listed`` more)."""
+
+    count: int
+    area_mm2: float
+    largest_mm2: float  # 0 without holes
+    largest: HoleEntry | None
+    min_listed_mm2: float
+    listed: tuple[HoleEntry, ...]
+    not_listed: int
+
+
+@dataclass(frozen=True)
 class Metrics:
     """Every metric of a run (see the module docstring); ``to_json()`` for metrics.json."""
 
@@ -162,8 +227,11 @@ class Metrics:
     covered_area_mm2: float
     cells: int
     cells_covered: int
-    min_points_per_cell: int
+    coverage_samples: CoverageSamples
+    qualified: Qualified
+    holes: HoleSummary
     density_per_mm2: Density
+    deviation: Deviation
     points: int
     frames: int
     scan_frames: int
@@ -211,23 +279,32 @@ def compute(
     target: TargetCells,
     cloud: np.ndarray,
     point_cells: np.ndarray,
+    samples: Samples,
+    sampled: np.ndarray,
+    holes: Holes,
+    quality: QualityLimits,
+    exclusions: np.ndarray,
+    deviation: Deviation,
+    rule: CoverageRule,
     waypoints: Waypoints,
     outcome: WaypointOutcome,
     trajectory: Trajectory,
     scans: FrameScans,
     surface: Surface,
-    min_points_per_cell: int,
     speed: float,
     noise: float,
     wall_time: Mapping[str, float],
     environment: Mapping[str, Any] | None = None,
 ) -> Metrics:
-    """The metrics of a scan: its ``cloud`` records with each point's target cell (``point_cells``,
-    ``locate_cloud``), the waypoints and what became of them, the trajectory and its frames' scans.
-    ``wall_time`` holds the simulation's stage times (s) and their ``total``."""
-    counts = cell_counts(target, point_cells)
-    covered = counts >= min_points_per_cell
-    density = counts[covered] / (target.areas[covered] * 1e6)  # points per mm²
+    """The metrics of a scan: its ``cloud`` records (their quality and deviation filled in) with
+    each point's target cell (``point_cells``, ``locate_cloud``), the coverage ``samples`` and
+    which are ``sampled``, the ``holes``, the points per ``quality.Exclusion`` code
+    (``exclusions``), the ``deviation``, the waypoints and what became of them, the trajectory
+    and its frames' scans. ``wall_time`` holds the simulation's stage times (s) and their ``total``."""
+    qualified = np.asarray(cloud["quality"]) == 0
+    counts = cell_counts(target, point_cells[qualified])
+    covered = samples.cell_fraction(sampled, target.centers) >= COVERED
+    density = counts[covered] / (target.areas[covered] * 1e6)  # qualified points per mm²
     tr = trajectory
     reach = tr.reachable
 
@@ -269,13 +346,32 @@ def compute(
     scan_time = path_length / speed + float(tr.slowdown.sum())
     wall_total = wall_time["total"]
     fit = surface.form_fit(cloud)
+    sampled_area = float(samples.areas[sampled].sum())
     return Metrics(
-        coverage=coverage_fraction(target, counts, min_points_per_cell),
+        coverage=sampled_area / samples.area if samples.area > 0 else 0.0,
         target_area_mm2=target.area * 1e6,
-        covered_area_mm2=float(target.areas[covered].sum() * 1e6),
+        covered_area_mm2=sampled_area * 1e6,
         cells=len(target),
         cells_covered=int(covered.sum()),
-        min_points_per_cell=min_points_per_cell,
+        coverage_samples=CoverageSamples(
+            max_gap_mm=rule.max_gap * 1e3,
+            sample_spacing_mm=samples.spacing * 1e3,
+            samples=len(samples),
+            cell_area_mm2={
+                "min": float(target.areas.min() * 1e6),
+                "median": float(np.median(target.areas) * 1e6),
+                "max": float(target.areas.max() * 1e6),
+            },
+        ),
+        qualified=Qualified(
+            points=int(exclusions[0]),
+            excluded={name: int(n) for name, n in zip(EXCLUSIONS, exclusions[1:], strict=True)},
+            max_sigma_mm=quality.max_sigma * 1e3,
+            max_incidence_deg=float(np.degrees(quality.max_incidence)),
+            max_depth_offset=quality.max_depth_offset,
+        ),
+        holes=_holes(holes, rule, surface, waypoints, outcome),
+        deviation=deviation,
         density_per_mm2=Density(
             median=float(np.median(density)) if len(density) else 0.0,
             p5=float(np.percentile(density, 5)) if len(density) else 0.0,
@@ -316,6 +412,45 @@ def compute(
         real_time_factor=total_time / wall_total if wall_total > 0 else None,
         sphere_fit=SphereFitMetrics.of(fit, noise) if fit is not None else None,
         environment=environment,
+    )
+
+
+def _holes(
+    holes: Holes, rule: CoverageRule, surface: Surface, waypoints: Waypoints, outcome: WaypointOutcome
+) -> HoleSummary:
+    """The largest hole and those of at least ``rule.min_hole_area``, with the nearest waypoints."""
+    big = int(np.sum(holes.area >= rule.min_hole_area))
+    shown = np.arange(min(max(big, 1 if len(holes) else 0), MAX_HOLES_LISTED))
+    centers = holes.center[shown]
+    labels = surface.describe(centers) if len(shown) else []
+    k = min(NEAREST_WAYPOINTS, len(waypoints))
+    if len(shown) and k:
+        from scipy.spatial import cKDTree
+
+        distance, nearest = cKDTree(waypoints.points).query(centers, k=[*range(1, k + 1)])
+    else:
+        distance, nearest = np.zeros((len(shown), 0)), np.zeros((len(shown), 0), dtype=int)
+    statuses = np.array(WAYPOINT_STATUSES)[outcome.status]
+    entries = [
+        HoleEntry(
+            area_mm2=float(holes.area[h] * 1e6),
+            width_mm=float(holes.width[h] * 1e3),
+            center=label,
+            nearest_waypoints=tuple(
+                NearbyWaypoint(int(w), int(waypoints.pass_index[w]), str(statuses[w]), float(d * 1e3))
+                for w, d in zip(nearest[i], distance[i], strict=True)
+            ),
+        )
+        for i, (h, label) in enumerate(zip(shown, labels, strict=True))
+    ]
+    return HoleSummary(
+        count=len(holes),
+        area_mm2=float(holes.area.sum() * 1e6),
+        largest_mm2=float(holes.area[0] * 1e6) if len(holes) else 0.0,
+        largest=entries[0] if entries else None,
+        min_listed_mm2=rule.min_hole_area * 1e6,
+        listed=tuple(entries[:big]),
+        not_listed=max(0, big - MAX_HOLES_LISTED),
     )
 
 

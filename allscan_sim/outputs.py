@@ -1,4 +1,5 @@
-"""Run outputs: cloud.ply, joints.csv, waypoints.csv, metrics.json (and scan.rrd), written atomically.
+"""Run outputs: cloud.ply, joints.csv, waypoints.csv, cells.csv, metrics.json, coverage.png,
+report.md (and scan.rrd), written atomically; the JUnit XML of the checks (``--junit``).
 
 Every file is written to a temporary directory next to its destination and moved into place
 with ``os.replace`` only after all of them are complete, so an interrupted or failed run leaves
@@ -19,17 +20,20 @@ from pathlib import Path
 
 import numpy as np
 
-from . import kinematics
-from .cloud import write_ply
+from . import junit, kinematics, picture, report
+from .cloud import CHUNK, write_ply
 from .errors import AllscanError
 from .pipeline import Run
 from .planning import WAYPOINT_STATUSES
 
-CLOUD, JOINTS, WAYPOINTS, METRICS, RECORDING = (
+CLOUD, JOINTS, WAYPOINTS, CELLS, METRICS, PICTURE, REPORT, RECORDING = (
     "cloud.ply",
     "joints.csv",
     "waypoints.csv",
+    "cells.csv",
     "metrics.json",
+    "coverage.png",
+    "report.md",
     "scan.rrd",
 )
 
@@ -39,7 +43,7 @@ class OutputError(AllscanError):
     says what was and was not written. Exit code 74."""
 
 
-OUTPUT_NAMES = (CLOUD, JOINTS, WAYPOINTS, METRICS, RECORDING)
+OUTPUT_NAMES = (CLOUD, JOINTS, WAYPOINTS, CELLS, METRICS, PICTURE, REPORT, RECORDING)
 
 
 def subfolder(out_dir: Path, name: str) -> Path:
@@ -165,6 +169,48 @@ def write_waypoints_csv(path: Path, run: Run) -> None:
     )
 
 
+def write_cells_csv(path: Path, run: Run) -> None:
+    """One row per target cell: centre, normal, area, points (accepted and qualified), density of
+    qualified points, sampled area fraction, covered (all of it sampled), and the mean and RMS
+    deviation of its points from the part (blank without points)."""
+    target, cloud = run.job.target, run.cloud
+    m = len(target)
+    cells = run.point_cells
+    inside = cells >= 0
+    points = np.bincount(cells[inside], minlength=m)
+    good = inside & (np.asarray(cloud["quality"]) == 0)
+    qualified = np.bincount(cells[good], minlength=m)
+    total, squares = np.zeros(m), np.zeros(m)
+    for start in range(0, len(cloud), CHUNK):  # the deviations in chunks (memory flat)
+        c = cells[start : start + CHUNK]
+        d = np.asarray(cloud["deviation_mm"][start : start + CHUNK], dtype=float)[c >= 0]
+        total += np.bincount(c[c >= 0], d, minlength=m)
+        squares += np.bincount(c[c >= 0], d * d, minlength=m)
+    has = points > 0
+    count = np.maximum(points, 1)
+    fraction = run.cell_fraction
+    _write_csv(
+        path,
+        {
+            "cell": _cells(np.arange(m)),
+            **_named(["x_mm", "y_mm", "z_mm"], _cells(target.centers * 1e3, "%.4f")),
+            **_named(["nx", "ny", "nz"], _cells(target.normals, "%.6f")),
+            "area_mm2": _cells(target.areas * 1e6, "%.3f"),
+            "points": _cells(points),
+            "qualified_points": _cells(qualified),
+            "density_per_mm2": _cells(qualified / (target.areas * 1e6), "%.6f"),
+            "sampled_fraction": _cells(fraction, "%.6f"),
+            "covered": _cells((fraction >= 1.0 - 1e-9).astype(int)),
+            "deviation_mean_mm": _cells(total / count, "%.6f", has),
+            "deviation_rms_mm": _cells(np.sqrt(squares / count), "%.6f", has),
+        },
+    )
+
+
+def write_report_md(path: Path, run: Run) -> None:
+    path.write_text(report.markdown(run, picture=PICTURE) + "\n")
+
+
 def write_metrics_json(path: Path, document: dict) -> None:
     with open(path, "w") as handle:
         json.dump(document, handle, indent=2, allow_nan=False)
@@ -219,14 +265,18 @@ def write_run(
     staging: Path,
     recording: Callable[[Path, Run], None] | None = None,
 ) -> list[Path]:
-    """Write cloud.ply, joints.csv, waypoints.csv, metrics.json and, with ``recording`` (a writer
-    such as ``record.write_recording``), scan.rrd into ``out_dir`` via ``staging`` (see
-    ``write_outputs``). Without a recording an old scan.rrd is removed: it would not match."""
+    """Write cloud.ply, joints.csv, waypoints.csv, cells.csv, coverage.png, report.md,
+    metrics.json and, with ``recording`` (a writer such as ``record.write_recording``), scan.rrd
+    into ``out_dir`` via ``staging`` (see ``write_outputs``). Without a recording an old scan.rrd
+    is removed: it would not match."""
     t0 = time.perf_counter()
     writers: dict[str, Callable[[Path], None]] = {
         CLOUD: lambda p: write_ply(p, run.cloud_path, len(run.cloud)),
         JOINTS: lambda p: write_joints_csv(p, run),
         WAYPOINTS: lambda p: write_waypoints_csv(p, run),
+        CELLS: lambda p: write_cells_csv(p, run),
+        PICTURE: lambda p: picture.write_png(p, run),
+        REPORT: lambda p: write_report_md(p, run),
     }
     if recording is not None:
         writers[RECORDING] = lambda p: recording(p, run)
@@ -235,3 +285,36 @@ def write_run(
     if recording is None:
         (Path(out_dir) / RECORDING).unlink(missing_ok=True)
     return written
+
+
+def check_junit_path(path: Path) -> None:
+    """A clear error, before anything runs, if the JUnit file ``path`` cannot be written: a
+    folder, a file that is not writable, or a folder that cannot be made or written to."""
+    path = Path(path)
+    if path.is_dir():
+        raise AllscanError(f"--junit: {path} is a directory; give a file name (e.g. {path / 'junit.xml'})")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise AllscanError(f"--junit: {path} is not writable")
+    try:
+        check_output_dir(path.parent if str(path.parent) else Path("."))
+    except AllscanError as exc:
+        raise AllscanError(f"--junit: cannot write {path}: {str(exc).removeprefix('--out: ')}") from exc
+
+
+def write_junit(path: Path, suites: list[junit.Suite]) -> Path:
+    """Write the JUnit XML of ``suites`` (the runs' checks) to ``path`` atomically (a temporary
+    file in its folder, moved into place); the folder is created if needed."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle, temporary = tempfile.mkstemp(prefix=".allscan-junit-", dir=path.parent)
+        try:
+            with os.fdopen(handle, "wb") as out:
+                out.write(junit.document(suites))
+            os.replace(temporary, path)
+        except BaseException:
+            Path(temporary).unlink(missing_ok=True)
+            raise
+    except OSError as exc:
+        raise OutputError(f"--junit: cannot write {path} ({exc.strerror or exc})") from exc
+    return path

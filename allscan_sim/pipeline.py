@@ -8,6 +8,7 @@ worker processes), then computes the metrics and the checks.
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
 import tempfile
 import time
@@ -18,8 +19,10 @@ from typing import Any
 
 import numpy as np
 
+from . import deviation
 from .checks import CheckResult
 from .cloud import open_cloud
+from .coverage import Holes, Sampler, find_holes
 from .estimate import MAX_POINTS, Estimate, check_points
 from .job import ScanJob
 from .metrics import Metrics, compute, locate_cloud
@@ -44,8 +47,10 @@ CLOUD_FILE = "cloud.bin"
 class Run:
     """A finished run: the job, the cell it ran in, what it did, what it measured, the verdict.
 
-    ``cloud`` holds the accepted points as records (``cloud.RECORD``), memory-mapped from
-    ``cloud_path`` in frame order; ``point_cells`` (P,) is each point's target cell (-1 outside)."""
+    ``cloud`` holds the accepted points as records (``cloud.RECORD``, their quality and
+    deviation filled in), memory-mapped from ``cloud_path`` in frame order; ``point_cells`` (P,)
+    is each point's target cell (-1 outside); ``sampled_at`` (S,) the frame at which each of the
+    job's coverage samples was first sampled (-1: never), ``holes`` the unsampled regions."""
 
     job: ScanJob
     workcell: Workcell
@@ -56,6 +61,8 @@ class Run:
     cloud: np.ndarray
     cloud_path: Path
     point_cells: np.ndarray
+    sampled_at: np.ndarray
+    holes: Holes
     metrics: Metrics
     checks: tuple[CheckResult, ...]
     metrics_seconds: float  # wall time of computing the metrics
@@ -68,6 +75,16 @@ class Run:
     @property
     def failed(self) -> list[str]:
         return [c.name for c in self.checks if not c.passed]
+
+    @property
+    def sampled(self) -> np.ndarray:
+        """(S,) bool: which coverage samples the qualified points sampled."""
+        return self.sampled_at >= 0
+
+    @functools.cached_property
+    def cell_fraction(self) -> np.ndarray:
+        """(M,) the sampled area fraction of each target cell."""
+        return self.job.samples.cell_fraction(self.sampled, self.job.target.centers)
 
     @property
     def collision_frames(self) -> np.ndarray:
@@ -211,15 +228,28 @@ def evaluate(
     ``wall`` holds the stage times (s) and their ``total``; ``workdir`` (if any) is the temporary
     directory holding the cloud, kept alive by the Run; ``environment`` an episode's summary."""
     t0 = time.perf_counter()
+    writable = open_cloud(cloud_path, writable=True)
+    exclusions = job.quality.annotate(writable, job.scanner)
+    deviations = deviation.annotate(writable, job.surface, tolerance=job.tolerance)
+    if isinstance(writable, np.memmap):
+        writable.flush()
+    del writable
     cloud = open_cloud(cloud_path)
     point_cells = locate_cloud(job.target, cloud)
+    sampler = Sampler(job.samples, job.coverage.max_gap)
+    sampler.mark_cloud(cloud)
+    holes = find_holes(job.samples, sampler.sampled)
     metrics = compute(
-        target=job.target, cloud=cloud, point_cells=point_cells, waypoints=waypoints, outcome=outcome,
-        trajectory=trajectory, scans=scans, surface=job.surface, min_points_per_cell=job.min_points_per_cell,
-        speed=job.speed, noise=job.scanner.noise, wall_time=wall, environment=environment,
+        target=job.target, cloud=cloud, point_cells=point_cells, samples=job.samples,
+        sampled=sampler.sampled, holes=holes, quality=job.quality, exclusions=exclusions,
+        deviation=deviations, rule=job.coverage, waypoints=waypoints, outcome=outcome,
+        trajectory=trajectory, scans=scans, surface=job.surface, speed=job.speed,
+        noise=job.scanner.noise, wall_time=wall, environment=environment,
     )  # fmt: skip
     checks = job.checks.evaluate(metrics)
     return Run(
-        job, cell, waypoints, outcome, trajectory, scans, cloud, cloud_path, point_cells, metrics, checks,
-        time.perf_counter() - t0, workdir,
+        job=job, workcell=cell, waypoints=waypoints, outcome=outcome, trajectory=trajectory,
+        scans=scans, cloud=cloud, cloud_path=cloud_path, point_cells=point_cells,
+        sampled_at=sampler.sampled_at, holes=holes, metrics=metrics, checks=checks,
+        metrics_seconds=time.perf_counter() - t0, workdir=workdir,
     )  # fmt: skip

@@ -4,11 +4,13 @@ A frame casts the laser fan from the emitter with ``mj_multiRay`` and keeps a hi
 (1) hits the part first, (2) lies within the depth of field around the stand-off, (3) has an
 incidence angle within the limit, and (4) is seen by the required camera(s): a witness ray from
 the camera centre reaches it unobstructed (``mj_multiRay`` again). Every rejected ray is counted
-under the first reason it fails. Range noise is Gaussian along the laser ray, sigma growing with
-incidence as ``noise / cos(incidence)`` and truncated at 4 sigma (the scanner drops outliers),
-drawn from a counter-based generator keyed by (seed, frame index), so a frame's noise does not
-depend on which frames ran before it. A part with triangles (``Surface.ray_mesh``) is cast with
-Embree where it is available, the rest of the cell with MuJoCo.
+under the first reason it fails. Range noise is Gaussian along the laser ray, of sigma
+``LaserLineScanner.sigma`` (the error model's sigma along the normal) / cos(incidence), i.e.
+``noise / cos(incidence)`` with the plain noise model, truncated at 4 sigma (the scanner drops
+outliers), drawn from a counter-based generator keyed by (seed, frame index), so a frame's noise
+does not depend on which frames ran before it. A part with triangles (``Surface.ray_mesh``) is
+cast with Embree where it is available (each point then knows its triangle), the rest of the
+cell with MuJoCo.
 """
 
 from __future__ import annotations
@@ -75,6 +77,7 @@ class ScanFrame:
     normals: np.ndarray  # (K, 3) surface normals at the true hits
     incidence: np.ndarray  # (K,) rad, laser ray vs surface normal
     standoff_error: np.ndarray  # (K,) m, depth along the scanner axis minus the stand-off
+    faces: np.ndarray  # (K,) the part's triangle each point's ray hit (-1: a primitive, or unknown)
     rejected: np.ndarray  # (len(RejectReason),) int64 rays rejected per reason
     hits: np.ndarray  # (R, 3) true hit of every ray (NaN where none), for drawing the laser lines
 
@@ -89,6 +92,7 @@ class RayCaster:
         self._geomid = np.empty(rays, dtype=np.int32)
         self._dist = np.empty(rays)
         self._normal = np.empty((rays, 3))
+        self._face = np.full(rays, -1, dtype=np.int64)
         # Rays see the floor, the part and the robot's collision geoms, never the visual copies.
         # A part with triangles is handed to Embree when it is available, so MuJoCo then casts
         # against the other groups only.
@@ -112,14 +116,16 @@ class RayCaster:
     def cast(self, origin: np.ndarray, directions: np.ndarray):
         """``mj_multiRay`` from ``origin`` (3,) along unit ``directions`` (n, 3), scanner excluded.
 
-        Returns (dist (n,), geomid (n,), normal (n, 3)) views; dist is -1 and geomid -1 on a miss.
+        Returns (dist (n,), geomid (n,), normal (n, 3), face (n,)) views; dist is -1 and geomid -1
+        on a miss; face is the part's triangle where Embree cast the part (else -1).
         """
         n = len(directions)
         if n > len(self._dist):
             self._geomid = np.empty(n, dtype=np.int32)
             self._dist = np.empty(n)
             self._normal = np.empty((n, 3))
-        geomid, dist, normal = self._geomid[:n], self._dist[:n], self._normal[:n]
+            self._face = np.full(n, -1, dtype=np.int64)
+        geomid, dist, normal, face = self._geomid[:n], self._dist[:n], self._normal[:n], self._face[:n]
         self.rays_cast += n
         m, d = self.cell.model, self.cell.data
         mujoco.mj_multiRay(
@@ -136,15 +142,17 @@ class RayCaster:
             n,
             mujoco.mjMAXVAL,
         )
+        face[:] = -1
         if self.part_mesh is not None:
-            part_dist, _, part_normal = self.part_mesh.cast(origin, directions)
+            part_dist, part_face, part_normal = self.part_mesh.cast(origin, directions)
             nearer = part_dist < np.where(dist < 0, np.inf, dist)
-            dist[nearer], geomid[nearer], normal[nearer] = (
+            dist[nearer], geomid[nearer], normal[nearer], face[nearer] = (
                 part_dist[nearer],
                 self.part_geom,
                 part_normal[nearer],
+                part_face[nearer],
             )
-        return dist, geomid, normal
+        return dist, geomid, normal, face
 
     def scan(self, frame_index: int) -> ScanFrame:
         """Scan at the cell's current kinematics (call ``cell.set_joints`` first)."""
@@ -153,7 +161,7 @@ class RayCaster:
         rot = data.site_xmat[self.scanner_site].reshape(3, 3)
         origin = data.site_xpos[self.scanner_site].copy()
         directions = self.fan @ rot.T
-        dist, geomid, normal = (a.copy() for a in self.cast(origin, directions))
+        dist, geomid, normal, face = (a.copy() for a in self.cast(origin, directions))
         depth = dist * self.fan[:, 2]  # along the scanner axis
         cos_incidence = -np.einsum("ij,ij->i", directions, normal)
         near, far = spec.depth_of_field
@@ -180,14 +188,16 @@ class RayCaster:
 
         accepted = reason < 0
         cos_accepted = cos_incidence[accepted]
-        noise = truncated_normal(self.noise(frame_index), len(cos_accepted)) * (
-            spec.noise / np.maximum(cos_accepted, 1e-6)
-        )
+        incidence = np.arccos(np.minimum(cos_accepted, 1.0))
+        # The error model's sigma along the normal, drawn along the ray: sigma / cos(incidence).
+        along_ray = spec.sigma(incidence, depth[accepted]) / np.maximum(cos_accepted, 1e-6)
+        noise = truncated_normal(self.noise(frame_index), len(cos_accepted)) * along_ray
         return ScanFrame(
             points=hits[accepted] + noise[:, None] * directions[accepted],
             normals=normal[accepted],
-            incidence=np.arccos(np.minimum(cos_accepted, 1.0)),
+            incidence=incidence,
             standoff_error=depth[accepted] - spec.standoff,
+            faces=face[accepted],
             rejected=np.bincount(reason[~accepted], minlength=len(RejectReason)),
             hits=hits,
         )
@@ -198,7 +208,7 @@ class RayCaster:
         offset = points - camera
         distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
         directions = offset / distance[:, None]
-        dist, _, _ = self.cast(camera, directions)
+        dist = self.cast(camera, directions)[0]
         tolerance = 1e-6 + 1e-6 * distance
         unobstructed = (dist < 0) | (dist >= distance - tolerance)
         front = np.einsum("ij,ij->i", normals, directions) < 0

@@ -3,13 +3,17 @@
 Entities (frames as in docs/architecture.md; world = robot base, RIGHT_HAND_Z_UP):
 
     world/cell/...              the MuJoCo cell: robot, scanner, floor; body poses per frame
-    world/part                  the part, coloured by coverage as the scan proceeds
+    world/part                  the part, coloured by coverage as the scan proceeds (holes red)
+    world/holes                 the holes at the end: their samples, and a labelled wireframe sphere
+                                at each listed hole's centre (radius: half its width)
     world/path                  the planned passes (line strips, static)
     world/waypoints             waypoints coloured by status (reached, tilted, unreachable, collision)
     world/scanner/laser         per frame: each laser line, emitter -> hits -> emitter
     world/scanner/beam          per frame: the beam point (laser-line crossing)
     world/scanner/depth_of_field per frame: the depth-of-field band as a box
     world/cloud                 per frame: that frame's accepted points, coloured by incidence
+    world/deviation             the same points coloured by their deviation from the part (hidden
+                                at first: a layer to switch on; every k-th point beyond 2 M)
     plots/joints/q1..q6         joint angles (deg); plots/joint_range/... as % of the limits
     plots/coverage/coverage     coverage so far; plots/coverage/target the check threshold
     plots/rejections/<reason>   rejected rays so far, by reason
@@ -56,8 +60,14 @@ STATUS_COLORS = {
 }
 MISSED, OUTSIDE = (225, 60, 60), (150, 150, 155)
 PART_KEYFRAME_S = 1.0  # the part's coverage colours are updated every second of scan time
+DEVIATION_POINTS = 2_000_000  # the deviation layer shows at most about this many points
 # Anchors of the viridis colour map, for values in [0, 1].
 VIRIDIS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=float)
+# A diverging map for deviations: blue (inside the part) - white (on it) - red (outside).
+DIVERGING = np.array(
+    [[33, 102, 172], [146, 197, 222], [247, 247, 247], [244, 165, 130], [178, 24, 43]], dtype=float
+)
+HOLE_SAMPLES = (235, 30, 30)
 
 
 def colormap(values: np.ndarray, low: float, high: float, anchors: np.ndarray = VIRIDIS) -> np.ndarray:
@@ -69,24 +79,20 @@ def colormap(values: np.ndarray, low: float, high: float, anchors: np.ndarray = 
     return ((1 - f) * anchors[i] + f * anchors[i + 1]).astype(np.uint8)
 
 
-def coverage_history(run: Run) -> tuple[np.ndarray, np.ndarray]:
-    """Per target cell the frame at which it became covered (-1: never), and the coverage so
-    far after each frame (F,). The cloud is in frame order, so a cell is covered at the frame of
-    its min_points_per_cell-th point."""
-    target = run.job.target
-    need = run.job.min_points_per_cell
-    cells, frames = run.point_cells, np.asarray(run.cloud["frame"])
-    inside = cells >= 0
-    cells, frames = cells[inside], frames[inside]
-    order = np.argsort(cells, kind="stable")  # stable: frame order within each cell
-    cells, frames = cells[order], frames[order]
-    first = np.searchsorted(cells, np.arange(len(target)))
-    count = np.bincount(cells, minlength=len(target))
-    covered_at = np.full(len(target), -1)
-    enough = count >= need
-    covered_at[enough] = frames[first[enough] + need - 1]
-    per_frame = np.bincount(covered_at[enough], weights=target.areas[enough], minlength=len(run.trajectory.q))
-    return covered_at, np.cumsum(per_frame) / target.area
+def coverage_history(run: Run) -> np.ndarray:
+    """The coverage so far after each frame (F,): each coverage sample counts from the frame that
+    first sampled it (``Run.sampled_at``)."""
+    samples, at = run.job.samples, run.sampled_at
+    done = at >= 0
+    per_frame = np.bincount(at[done], weights=samples.areas[done], minlength=len(run.trajectory.q))
+    return np.cumsum(per_frame) / samples.area if samples.area > 0 else np.zeros(len(per_frame))
+
+
+def deviation_range(run: Run) -> float:
+    """The half-range (mm) of the deviation colours: 3 sigma of the deviations, at least the
+    noise-free floor 1 µm (a symmetric range about 0)."""
+    sigma = run.metrics.deviation.sigma_mm
+    return max(3.0 * (sigma or 0.0), 1e-3)
 
 
 def part_mesh(run: Run) -> trimesh.Trimesh:
@@ -116,7 +122,10 @@ def blueprint() -> rrb.Blueprint:
                     f"- /{CELL}/visual_geometries/part/**",
                     f"- /{CELL}/visual_geometries/world/**",
                 ],
-                overrides={f"/{WORLD}/cloud": rrb.VisibleTimeRanges(grow)},
+                overrides={
+                    f"/{WORLD}/cloud": rrb.VisibleTimeRanges(grow),
+                    f"/{WORLD}/deviation": [rrb.VisibleTimeRanges(grow), rrb.EntityBehavior(visible=False)],
+                },
                 eye_controls=rrb.EyeControls3D(position=(3.4, -3.0, 2.3), look_target=(1.3, 0.0, 0.7)),
             ),
             rrb.Vertical(
@@ -150,8 +159,11 @@ def write_recording(path: Path, run: Run) -> None:
     _log_cell(rec, run)
     _log_path(rec, run)
     _log_scanner(rec, run, scanner)
-    covered_at, covered = coverage_history(run)
-    _log_part(rec, run, covered_at)
+    covered = coverage_history(run)
+    _log_part(rec, run)
+    _log_holes(rec, run)
+    reach = deviation_range(run)
+    stride = max(1, -(-len(run.cloud) // DEVIATION_POINTS))  # every stride-th point in the layer
 
     # The cloud, frame by frame (the 3D view accumulates it up to the time cursor), sent in
     # batches of about a million points so that memory stays flat in the cloud's size.
@@ -170,8 +182,19 @@ def write_recording(path: Path, run: Run) -> None:
                 colors=colormap(part["incidence_deg"], 0.0, np.degrees(scanner.max_incidence)),
             ).partition(per_frame[first:last]),
         )
+        shown = np.flatnonzero((np.arange(bounds[first], bounds[last]) % stride) == 0)
+        some = part[shown]
+        rec.send_columns(
+            f"{WORLD}/deviation",
+            indexes=times(frames[first:last]),
+            columns=rr.Points3D.columns(
+                positions=xyz(some).astype(np.float32),
+                colors=colormap(some["deviation_mm"], -reach, reach, DIVERGING),
+            ).partition(np.bincount(np.asarray(some["frame"]) - first, minlength=last - first)),
+        )
         first = last
     rec.log(f"{WORLD}/cloud", rr.Points3D.from_fields(radii=-2.0), static=True)  # 2 UI points
+    rec.log(f"{WORLD}/deviation", rr.Points3D.from_fields(radii=-2.0), static=True)
 
     # Time series.
     ok = np.flatnonzero(tr.reachable)
@@ -335,15 +358,16 @@ def _log_scanner(rec: rr.RecordingStream, run: Run, scanner: LaserLineScanner) -
     )
 
 
-def _log_part(rec: rr.RecordingStream, run: Run, covered_at: np.ndarray) -> None:
-    """The part as a mesh whose colours show the coverage so far (``covered_at``: the frame each
-    target cell became covered, -1 never), updated every second."""
+def _log_part(rec: rr.RecordingStream, run: Run) -> None:
+    """The part as a mesh whose colours show the coverage so far, updated every second: a target
+    vertex is green (by its cell's density of qualified points) once the coverage sample nearest
+    to it is sampled, red until then (and for good in a hole); outside the target grey."""
     mesh = part_mesh(run)
-    target, tr = run.job.target, run.trajectory
+    target, tr, samples = run.job.target, run.trajectory, run.job.samples
     cell_of_vertex = target.locate(mesh.vertices)
-    counts = cell_counts(target, run.point_cells)
+    counts = cell_counts(target, run.point_cells[np.asarray(run.cloud["quality"]) == 0])
     density = counts / (target.areas * 1e6)
-    covered_final = counts >= run.job.min_points_per_cell
+    covered_final = run.cell_fraction > 0
     low, high = np.percentile(density[covered_final], [5, 95]) if covered_final.any() else (0.0, 1.0)
     rec.log(
         f"{WORLD}/part",
@@ -353,7 +377,7 @@ def _log_part(rec: rr.RecordingStream, run: Run, covered_at: np.ndarray) -> None
         static=True,
     )
     count = len(tr.q)
-    if not count:
+    if not count or not len(samples):
         return
     keys = np.unique(
         np.searchsorted(tr.time, np.arange(0.0, tr.time[-1], PART_KEYFRAME_S)).clip(0, count - 1)
@@ -361,7 +385,7 @@ def _log_part(rec: rr.RecordingStream, run: Run, covered_at: np.ndarray) -> None
     keys = np.unique(np.append(keys, count - 1))
     inside = np.flatnonzero(cell_of_vertex >= 0)
     cell = cell_of_vertex[inside]
-    at = covered_at[cell]
+    at = run.sampled_at[samples.tree.query(mesh.vertices[inside])[1]]
     done = (at >= 0) & (at <= keys[:, None])  # (keys, vertices inside)
     colors = np.tile(np.array(OUTSIDE, dtype=np.uint8), (len(keys), len(mesh.vertices), 1))
     colors[:, inside] = np.where(
@@ -373,4 +397,34 @@ def _log_part(rec: rr.RecordingStream, run: Run, covered_at: np.ndarray) -> None
         columns=rr.Mesh3D.columns(vertex_colors=colors.reshape(-1, 3)).partition(
             [len(mesh.vertices)] * len(keys)
         ),
+    )
+
+
+def _log_holes(rec: rr.RecordingStream, run: Run) -> None:
+    """The unsampled samples (red points) and a labelled wireframe sphere at the centre of the
+    largest hole and of each listed one (radius: half the hole's width), static: the holes at
+    the end."""
+    samples, holes = run.job.samples, run.metrics.holes
+    missed = samples.points[~run.sampled]
+    rec.log(
+        f"{WORLD}/holes/samples",
+        rr.Points3D(missed, colors=[HOLE_SAMPLES], radii=[0.5 * samples.spacing]),
+        static=True,
+    )
+    named = [holes.largest] if holes.largest is not None else []
+    named += list(holes.listed[1:]) if holes.listed else []
+    if not named:
+        return
+    centers = np.array([h.center["position_mm"] for h in named]) * 1e-3
+    radius = np.repeat(np.array([[0.5e-3 * h.width_mm] for h in named]), 3, axis=1)
+    rec.log(
+        f"{WORLD}/holes/centers",
+        rr.Ellipsoids3D(
+            centers=centers,
+            half_sizes=np.maximum(radius, 1e-3),
+            colors=[HOLE_SAMPLES],
+            fill_mode=rr.components.FillMode.MajorWireframe,
+            labels=[f"hole {i + 1}: {h.area_mm2:,.0f} mm²" for i, h in enumerate(named)],
+        ),
+        static=True,
     )

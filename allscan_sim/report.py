@@ -3,10 +3,11 @@ metrics document (markdown) are two layouts of the same lines."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from .checks import CheckResult
+from .metrics import HoleEntry
 from .pipeline import Plan, Run
 from .planning import WaypointStatus
 
@@ -25,6 +26,54 @@ def _coverage(run: Run) -> str:
     return f"coverage {m.coverage:.1%} of {m.target_area_mm2 / 1e6:.3f} m²"
 
 
+def _gap(run: Run) -> str:
+    return f"within {run.metrics.coverage_samples.max_gap_mm:g} mm of a qualified point"
+
+
+def _qualified(run: Run) -> str:
+    q, m = run.metrics.qualified, run.metrics
+    limits = {
+        "sigma": f"sigma > {q.max_sigma_mm:g} mm",
+        "incidence": f"incidence > {q.max_incidence_deg:g}°",
+        "depth_of_field": f"depth offset > {q.max_depth_offset:g}",
+    }
+    excluded = ", ".join(f"{n:,} {limits[k]}" for k, n in q.excluded.items())
+    return f"{q.points:,} of {m.points:,} points qualified; excluded: {excluded}"
+
+
+def _where(label: Mapping) -> str:
+    if "alpha_deg" in label:
+        return f"alpha {label['alpha_deg']}°, beta {label['beta_deg']}°"
+    return f"at {label['position_mm']} mm"
+
+
+def _hole(hole: HoleEntry) -> str:
+    near = ", ".join(str(w.waypoint) for w in hole.nearest_waypoints)
+    return f"{hole.area_mm2:,.0f} mm², {hole.width_mm:.0f} mm wide, {_where(hole.center)}" + (
+        f" (nearest waypoints {near})" if near else ""
+    )
+
+
+def _holes(run: Run) -> str:
+    h = run.metrics.holes
+    if not h.count:
+        return "holes: none"
+    listed = f"; {len(h.listed)} of at least {h.min_listed_mm2:g} mm²" if h.count > 1 else ""
+    assert h.largest is not None
+    return f"holes: {h.count} ({h.area_mm2:,.0f} mm² in all{listed}); largest {_hole(h.largest)}"
+
+
+def _deviation(run: Run) -> str:
+    d = run.metrics.deviation
+    if not d.points:
+        return "deviation from the part: no points"
+    return (
+        f"deviation from the part: mean {d.mean_mm:+.4f} mm, sigma {d.sigma_mm:.4f} mm "
+        f"(predicted {d.predicted_sigma_rms_mm:.4f}), P5/P95 {d.p5_mm:+.4f}/{d.p95_mm:+.4f} mm, "
+        f"min/max {d.min_mm:+.4f}/{d.max_mm:+.4f} mm; {d.within_tolerance:.1%} within ±{d.tolerance_mm:g} mm"
+    )
+
+
 def _waypoints(run: Run) -> str:
     wp = run.metrics.waypoints
     return (
@@ -35,7 +84,7 @@ def _waypoints(run: Run) -> str:
 
 def _density(run: Run) -> str:
     d = run.metrics.density_per_mm2
-    return f"density p5 {d.p5:.3f} /mm² (median {d.median:.3f}) of covered cells"
+    return f"qualified density p5 {d.p5:.3f} /mm² (median {d.median:.3f}) of covered cells"
 
 
 def _collisions(run: Run) -> str:
@@ -59,13 +108,7 @@ def _unreachable(run: Run) -> list[str]:
     entries = run.metrics.waypoints.unreachable_list
     lines = []
     for entry in entries[:UNREACHABLE_SHOWN]:
-        label = entry.label
-        where = (
-            f"alpha {label['alpha_deg']}°, beta {label['beta_deg']}°"
-            if "alpha_deg" in label
-            else f"at {label['position_mm']} mm"
-        )
-        lines.append(f"unreachable waypoint {entry.waypoint}: {where} ({entry.reason})")
+        lines.append(f"unreachable waypoint {entry.waypoint}: {_where(entry.label)} ({entry.reason})")
     if len(entries) > UNREACHABLE_SHOWN:
         lines.append(f"... and {len(entries) - UNREACHABLE_SHOWN} more (metrics.json)")
     return lines
@@ -75,7 +118,10 @@ def summary(run: Run, files: Sequence[Path]) -> str:
     """The CLI's summary of a run: coverage, waypoints, times, checks and the files written."""
     m = run.metrics
     lines = [
-        f"scenario {run.job.name}: {_coverage(run)}, {m.points:,} points, {_density(run)}",
+        f"scenario {run.job.name}: {_coverage(run)} ({_gap(run)}), {m.points:,} points, {_density(run)}",
+        _qualified(run),
+        _holes(run),
+        _deviation(run),
         f"waypoints: {_waypoints(run)}; {_collisions(run)}",
         *(f"  {line}" for line in _unreachable(run)),
         f"time: {_times(run)} = {m.total_time_s:.1f} s, simulated in {m.wall_time_s['total']:.1f} s",
@@ -102,12 +148,17 @@ def plan_summary(planned: Plan) -> str:
     )
 
 
-def markdown(run: Run) -> str:
-    """The metrics and checks as a markdown document (the recording's ``metrics`` entity)."""
+def markdown(run: Run, *, picture: str | None = None) -> str:
+    """The metrics and checks as a markdown document: the recording's ``metrics`` entity and,
+    with ``picture`` (the coverage picture's file name), ``report.md``."""
     m = run.metrics
     d = m.density_per_mm2
+    verdict = "all checks passed" if run.passed else f"**checks failed: {', '.join(run.failed)}**"
     lines = [
-        f"# Scan of `{run.job.name}`",
+        f"# Scan of `{run.job.name}`: {verdict}",
+        "",
+        f"Coverage **{m.coverage:.2%}** of {m.target_area_mm2 / 1e6:.4f} m² ({_gap(run)}); "
+        f"{_qualified(run)}.",
         "",
         "| check | value | threshold | result |",
         "|---|---|---|---|",
@@ -116,11 +167,45 @@ def markdown(run: Run) -> str:
             for c in run.checks
         ),
         "",
+    ]
+    if picture is not None:
+        lines += [
+            f"![Coverage of the target: sampled area by density of qualified points, holes red]({picture})",
+            "",
+        ]
+    h = m.holes
+    if h.count:
+        lines += [
+            f"**Holes**: {h.count}, {h.area_mm2:,.0f} mm² in all"
+            + (f" (listed: from {h.min_listed_mm2:g} mm² on)" if h.count > 1 else ""),
+            "",
+            "| hole | area (mm²) | width (mm) | centre | nearest waypoints (pass, mm) |",
+            "|---|---|---|---|---|",
+            *(
+                f"| {i + 1} | {e.area_mm2:,.0f} | {e.width_mm:.0f} | {_where(e.center)} | "
+                + ", ".join(f"{w.waypoint} ({w.pass_}, {w.distance_mm:.0f})" for w in e.nearest_waypoints)
+                + " |"
+                for i, e in enumerate(h.listed or ((h.largest,) if h.largest is not None else ()))
+            ),
+            "",
+        ]
+    dev = m.deviation
+    lines += [
         "| metric | value |",
         "|---|---|",
         f"| coverage | {m.coverage:.2%} of {m.target_area_mm2 / 1e6:.4f} m² "
-        f"({m.cells_covered}/{m.cells} cells) |",
-        f"| density (points/mm²) | 5th percentile {d.p5:.3f}, median {d.median:.3f} (covered cells) |",
+        f"({m.cells_covered}/{m.cells} cells wholly covered) |",
+        f"| qualified density (points/mm²) | 5th percentile {d.p5:.3f}, median {d.median:.3f} "
+        "(covered cells) |",
+    ]
+    if dev.points:
+        lines.append(
+            f"| deviation from the part (mm) | mean {dev.mean_mm:+.4f}, σ {dev.sigma_mm:.4f} (predicted "
+            f"{dev.predicted_sigma_rms_mm:.4f}), RMS {dev.rms_mm:.4f}, "
+            f"P5/P95 {dev.p5_mm:+.4f}/{dev.p95_mm:+.4f}, min/max {dev.min_mm:+.4f}/{dev.max_mm:+.4f}; "
+            f"{dev.within_tolerance:.2%} within ±{dev.tolerance_mm:g} |"
+        )
+    lines += [
         f"| points / frames / rays | {m.points:,} / {m.frames:,} / {m.rays_cast:,} |",
         f"| rejected rays | {', '.join(f'{k} {v:,}' for k, v in m.rejected.items())} |",
         f"| waypoints | {_waypoints(run)} (of {m.waypoints.total}) |",
@@ -137,8 +222,9 @@ def markdown(run: Run) -> str:
         )
     lines += [
         "",
-        "Colours — part: covered cells by density (pale to dark green, low to high), missed target "
-        "cells red, outside the target grey; cloud: incidence angle (viridis: purple 0° to yellow at "
-        "the limit); waypoints: green reached, amber tilted, red unreachable, magenta in collision.",
+        "Colours — part: covered area by the density of qualified points (pale to dark green, low to "
+        "high), holes red, outside the target grey; cloud: incidence angle (viridis: purple 0° to "
+        "yellow at the limit); deviation layer: blue inside the part, white on it, red outside "
+        "(±3σ); waypoints: green reached, amber tilted, red unreachable, magenta in collision.",
     ]
     return "\n".join(lines)

@@ -88,3 +88,23 @@ class LaserLineScanner:
     def camera_offsets(self) -> np.ndarray:
         """Camera centres (2, 3) in the scanner frame, relative to the scanner reference."""
         return np.array(self.camera_positions, dtype=float)
+
+    # -- the error model at a point ---------------------------------------------------------
+    # The one place a point's predicted error comes from: the scan draws its noise from it
+    # (raycast) and the quality limits judge points by it (quality). A richer error model
+    # replaces the body of ``sigma`` (same arguments, same meaning); nothing else changes.
+    def depth_offset(self, depth) -> np.ndarray:
+        """u: depth (m, along the scanner axis) minus the stand-off, in half depths of field on
+        that side of the stand-off (-1 at the near end, 0 at the stand-off, 1 at the far end)."""
+        near, far = self.depth_of_field
+        offset = np.asarray(depth, dtype=float) - self.standoff
+        return np.where(offset < 0, offset / (self.standoff - near), offset / (far - self.standoff))
+
+    def sigma(self, incidence, depth) -> np.ndarray:
+        """The predicted standard deviation (m) of a point's error along the surface normal, for
+        a laser incidence angle (rad) and a depth (m from the scanner reference), broadcast.
+
+        This model: range noise along the laser ray of sigma ``noise / cos(incidence)``, whose
+        component along the surface normal has sigma ``noise`` at every incidence and depth."""
+        incidence, depth = np.broadcast_arrays(np.asarray(incidence, float), np.asarray(depth, float))
+        return np.full(incidence.shape, self.noise)

@@ -111,7 +111,11 @@ def scan_frames(
                 break
         elif trajectory.scanning[f]:
             frame = caster.scan(number)
-            writer.append(records(frame.points, frame.normals, frame.incidence, frame.standoff_error, number))
+            writer.append(
+                records(
+                    frame.points, frame.normals, frame.incidence, frame.standoff_error, number, frame.faces
+                )
+            )
             accepted[k] = len(frame.points)
             rejected[k] = frame.rejected
             if hit_stride:

@@ -18,8 +18,10 @@ import numpy as np
 
 from . import config, limits, paths, transforms
 from .checks import Checks
+from .coverage import CoverageRule, Samples
 from .errors import ScenarioError, SpecError
 from .job import ScanJob
+from .quality import QualityLimits
 from .scanner import LaserLineScanner
 from .surfaces import MeshSurface, Sphere, Surface, TargetCells
 
@@ -40,13 +42,24 @@ SPEC_KEYS: dict[object, dict[str, str]] = {
         "depth_of_field": "scanner.depth_of_field_mm",
         "camera_positions": "scanner.camera_positions_mm",
     },
-    Sphere: {"radius": "component.radius_mm", "cell_size": "target.cell_mm"},
+    Sphere: {
+        "radius": "component.radius_mm",
+        "cell_size": "target.cell_mm",
+        "sample_spacing": "target.max_gap_mm",
+    },
     MeshSurface: {
         "path": "component.path",
         "crease_angle": "component.crease_angle_deg",
         "target": "target",
         "cell_size": "target.cell_mm",
+        "sample_spacing": "target.max_gap_mm",
     },
+    QualityLimits: {
+        "max_sigma": "target.max_sigma_mm",
+        "max_incidence": "target.max_incidence_deg",
+        "max_depth_offset": "target.max_depth_offset",
+    },
+    CoverageRule: {"max_gap": "target.max_gap_mm", "min_hole_area": "target.min_hole_mm2"},
 }
 
 
@@ -92,7 +105,9 @@ class Scenario:
             base, name = path.parent, path.stem
         scenario = cls(config.parse(text, source=str(path or "default scenario")), base, name, path)
         scenario = scenario if seed is None else scenario.with_seed(seed, key="--seed")
-        scenario.scanner()  # the scanner spec's own rules
+        scenario.scanner()  # the domain objects' own rules
+        scenario.quality()
+        scenario.coverage()
         return scenario
 
     def with_seed(self, seed: int, *, key: str = "scanner.seed") -> Scenario:
@@ -116,6 +131,8 @@ class Scenario:
             node[leaf] = value
         scenario = Scenario(config.validate(data), self.base_dir, self.name, self.source)
         scenario.scanner()
+        scenario.quality()
+        scenario.coverage()
         return scenario
 
     def inputs(self) -> list[Path]:
@@ -175,7 +192,33 @@ class Scenario:
         )
 
     def checks(self) -> Checks:
-        return Checks(**self.data["checks"])
+        c = self.data["checks"]
+        return Checks(
+            **{k: v for k, v in c.items() if k != "max_hole_mm2"}, max_hole_area=c["max_hole_mm2"] * 1e-6
+        )
+
+    def quality(self) -> QualityLimits:
+        t = self.data["target"]
+        return _built(
+            QualityLimits,
+            lambda: QualityLimits(
+                max_sigma=t["max_sigma_mm"] * MM,
+                max_incidence=t["max_incidence_deg"] * DEG,
+                max_depth_offset=t["max_depth_offset"],
+            ),
+        )
+
+    def coverage(self) -> CoverageRule:
+        t = self.data["target"]
+        return _built(
+            CoverageRule,
+            lambda: CoverageRule(max_gap=t["max_gap_mm"] * MM, min_hole_area=t["min_hole_mm2"] * 1e-6),
+        )
+
+    def samples(self, surface: Surface, target: TargetCells, rule: CoverageRule) -> Samples:
+        """The coverage samples of ``target`` on ``surface`` (this scenario's part)."""
+        kind = Sphere if self.part_type == "sphere" else MeshSurface
+        return _built(kind, lambda: Samples.of(target, rule.sample_spacing))
 
     @property
     def part_type(self) -> str:
@@ -256,6 +299,8 @@ class Scenario:
         """The scan job of this scenario (reads the part's file and makes its target cells)."""
         surface, scanner = self.surface(), self.scanner()
         target = self.target(surface)
+        quality, coverage = self.quality(), self.coverage()
+        samples = self.samples(surface, target, coverage)
         p = self.data["path"]
         return ScanJob(
             name=self.name,
@@ -266,7 +311,10 @@ class Scenario:
             speed=p["speed_mm_s"] * MM,
             max_tilt=p["max_tilt_deg"] * DEG,
             waypoint_spacing=p["waypoint_spacing_mm"] * MM,
-            min_points_per_cell=self.data["target"]["min_points_per_cell"],
+            quality=quality,
+            coverage=coverage,
+            samples=samples,
+            tolerance=self.data["target"]["tolerance_mm"] * MM,
             checks=self.checks(),
             document={"name": self.name, **self.data},
         )

@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 from . import transforms
+from .closest import MeshDistance
 from .errors import SpecError
 from .fitting import SphereFit
 from .limits import MAX_TARGET_CELLS, check_count
@@ -29,22 +30,37 @@ if TYPE_CHECKING:
     import trimesh
 
 MAX_SMALL_FACES = 4_000_000  # faces of a subdivided mesh part (target cells, display): ~0.5 GB
+MAX_SAMPLES = 10_000_000  # coverage samples of a target region: ~0.5 GB with their tree
+SAMPLE_EDGE = 1.5  # mesh coverage samples: faces with edges up to 1.5 sample spacings (~1 spacing²)
 CORNER_CHUNK = 50_000  # faces per block when smoothing corner normals
 
 
 @dataclass(frozen=True)
 class TargetCells:
     """Cells (M,) of a target region: areas (m²), centres and outward normals (M, 3); made with
-    cells of about ``cell_size`` (m) a side. ``locate(points)`` gives each point's cell, -1 outside."""
+    cells of about ``cell_size`` (m) a side. ``locate(points)`` gives each point's cell, -1 outside;
+    ``sample(spacing)`` samples the region's surface finely (for coverage and holes)."""
 
     areas: np.ndarray
     centers: np.ndarray
     normals: np.ndarray
     cell_size: float
     _locate: Callable[[np.ndarray], np.ndarray] = field(repr=False)
+    _sample: Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]] = field(repr=False)
 
     def locate(self, points: np.ndarray) -> np.ndarray:
         return self._locate(np.asarray(points, dtype=float).reshape(-1, 3))
+
+    def sample(self, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Surface samples of the target region about ``spacing`` (m) apart: points (S, 3) on
+        the surface, the area (S,) m² each stands for (they sum to the region's area) and the
+        cell (S,) each lies in. Raises :class:`SpecError` (field ``sample_spacing``) where that
+        would take more than MAX_SAMPLES samples."""
+        check_count(
+            self.area / spacing**2, MAX_SAMPLES, "sample_spacing", "the coverage samples",
+            "allow a larger gap",
+        )  # fmt: skip
+        return self._sample(spacing)
 
     @property
     def area(self) -> float:
@@ -120,6 +136,12 @@ class Surface(Protocol):
 
     def form_fit(self, cloud: np.ndarray) -> SphereFit | None:
         """The least-squares nominal shape of cloud records, where the part has one."""
+        ...
+
+    def signed_distance(self, points: np.ndarray, faces: np.ndarray | None = None) -> np.ndarray:
+        """Exact signed distance (N,) m of ``points`` (N, 3) to the part's surface, positive
+        outside; ``faces`` (N,): the triangle each point's ray hit, where known (-1: not known),
+        a hint that makes a mesh's query fast."""
         ...
 
 
@@ -216,6 +238,10 @@ class Sphere:
             return None
         return SphereFit.of(cloud, nominal_center=self.center, nominal_radius=self.radius)
 
+    def signed_distance(self, points: np.ndarray, faces: np.ndarray | None = None) -> np.ndarray:
+        v = np.asarray(points, dtype=float).reshape(-1, 3) - self.center
+        return np.sqrt(np.einsum("ij,ij->i", v, v)) - self.radius
+
     # -- target cells --------------------------------------------------------------------
     def target_cells(
         self,
@@ -274,7 +300,8 @@ class Sphere:
         areas = r2 * width / counts[band] * (edges[band] - edges[band + 1])
 
         locate = _ZoneLocator(self.center, edges, counts, first, a0, width, u_top, u_bottom)
-        return TargetCells(areas, self.center + self.radius * normals, normals, cell_size, locate)
+        sample = _ZoneSampler(self, beta_max, beta_min, alpha_range, locate)
+        return TargetCells(areas, self.center + self.radius * normals, normals, cell_size, locate, sample)
 
 
 @dataclass(frozen=True)
@@ -450,6 +477,14 @@ class MeshSurface:
     def form_fit(self, cloud: np.ndarray) -> None:
         return None
 
+    @functools.cached_property
+    def distance(self) -> MeshDistance:
+        """Exact signed distances to the mesh (built on first use)."""
+        return MeshDistance(self.mesh.vertices, self.mesh.faces)
+
+    def signed_distance(self, points: np.ndarray, faces: np.ndarray | None = None) -> np.ndarray:
+        return self.distance.signed_distance(points, faces)
+
     # -- target cells --------------------------------------------------------------------
     def target_cells(
         self,
@@ -515,7 +550,8 @@ class MeshSurface:
         face_owner = np.full(len(faces), -1)
         face_owner[selected] = owner
         locate = _FaceLocator(cKDTree(face_centers), face_owner, cell_size)
-        return TargetCells(areas, centers, normals, cell_size, locate)
+        sample = _FaceSampler(vertices, faces[selected], owner)
+        return TargetCells(areas, centers, normals, cell_size, locate, sample)
 
 
 @dataclass(frozen=True)
@@ -543,6 +579,57 @@ class _ZoneLocator:
         b = np.clip(b, 0, len(counts) - 1)
         s = np.minimum((a / width * counts[b]).astype(int), counts[b] - 1)
         return np.where(inside, self.first[b] + s, -1)
+
+
+@dataclass(frozen=True)
+class _ZoneSampler:
+    """Coverage samples of a sphere zone: the centres of the zone's equal-area cells of the
+    sample spacing (each stands for its cell), in the cells of ``locate``."""
+
+    sphere: Sphere
+    beta_max: float
+    beta_min: float
+    alpha_range: tuple[float, float]
+    locate: _ZoneLocator
+
+    def __call__(self, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        fine = self.sphere.target_cells(
+            spacing, beta_max=self.beta_max, beta_min=self.beta_min, alpha_range=self.alpha_range
+        )
+        return fine.centers, fine.areas, self.locate(fine.centers)
+
+
+@dataclass(frozen=True)
+class _FaceSampler:
+    """Coverage samples of a mesh target: the centroids of its small faces (``faces`` of
+    ``vertices``, in the cells ``owner``) subdivided to edges <= SAMPLE_EDGE sample spacings
+    (faces of about a spacing² each; each centroid stands for its face)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    owner: np.ndarray
+
+    def __call__(self, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        import trimesh
+
+        vertices, chosen = self.vertices, self.faces
+        edge = SAMPLE_EDGE * spacing
+        count = _subdivided_count(vertices, chosen, edge)
+        if count > MAX_SAMPLES:
+            raise SpecError(
+                "sample_spacing",
+                f"the coverage samples would need about {count:.3g} (at most {MAX_SAMPLES:,}); "
+                "allow a larger gap",
+            )
+        corners = vertices[chosen]
+        longest = float(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max())
+        steps = int(np.ceil(np.log2(max(longest / edge, 1.0)))) + 1
+        v, f, parent = trimesh.remesh.subdivide_to_size(
+            vertices, chosen, max_edge=edge, max_iter=max(steps, 1), return_index=True
+        )
+        tri = v[f]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        return tri.mean(axis=1), area, self.owner[parent]
 
 
 @dataclass(frozen=True)
@@ -580,6 +667,13 @@ def _overlapping_bodies(mesh: trimesh.Trimesh) -> tuple[int, int] | None:
             if np.any((travelled > tolerance) & (travelled < length[ray] - tolerance)):
                 return i, j
     return None
+
+
+def _subdivided_count(vertices: np.ndarray, faces: np.ndarray, max_edge: float) -> int:
+    """About how many faces ``faces`` become once subdivided to edges <= ``max_edge``."""
+    corners = vertices[faces]
+    longest = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1)
+    return int(np.sum(4.0 ** np.ceil(np.log2(np.maximum(longest / max_edge, 1.0)))))
 
 
 def _weighted_sums(owner: np.ndarray, weights: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:

@@ -3,6 +3,7 @@
     python scripts/bench.py --out BENCHMARKS.md     # full sizes (about 15 minutes on 2 cores)
     python scripts/bench.py --quick                 # tiny sizes: the smoke test that keeps it alive
     python scripts/bench.py --only rays             # one section
+    python scripts/bench.py --only evaluation       # quality, deviation, coverage of 10 M points
 
 Peers: py-opw-kinematics and ikpy (the test extra), trimesh + embreex (a dependency), Open3D
 (the bench extra, `pip install -e ".[bench]"`; needs Debian's libusb-1.0-0). A peer that is not
@@ -680,6 +681,102 @@ def bench_startup(_: int, repeat: int) -> str:
     )
 
 
+def _evaluation_stages(run, repeat: int) -> dict[str, float]:
+    """Best-of-``repeat`` seconds of each stage of the evaluation of ``run``'s cloud."""
+    from allscan_sim import deviation
+    from allscan_sim.cloud import open_cloud
+    from allscan_sim.coverage import Sampler, find_holes
+    from allscan_sim.metrics import locate_cloud
+
+    job = run.job
+    writable = open_cloud(run.cloud_path, writable=True)
+    stages = {
+        "quality (sigma, limits)": lambda: job.quality.annotate(writable, job.scanner),
+        "deviation (signed distance)": lambda: deviation.annotate(
+            writable, job.surface, tolerance=job.tolerance
+        ),
+        "target cells of the points": lambda: locate_cloud(job.target, run.cloud),
+        "coverage (samples within the gap)": lambda: Sampler(job.samples, job.coverage.max_gap).mark_cloud(
+            run.cloud
+        ),
+        "holes": lambda: find_holes(job.samples, run.sampled),
+    }
+    return {name: best_time(f, repeat) for name, f in stages.items()}
+
+
+def _unhinted_deviation(run, repeat: int) -> tuple[int, float]:
+    """(points, seconds) of the deviation of up to 1 M of ``run``'s points without the hit triangles."""
+    from allscan_sim.cloud import xyz
+
+    sample = xyz(run.cloud[: min(len(run.cloud), 1_000_000)]).copy()
+    return len(sample), best_time(lambda: run.job.surface.signed_distance(sample), repeat)
+
+
+def bench_evaluation(millions: int, repeat: int) -> str:
+    """The evaluation of a scan of about ``millions`` M points (the sphere and the hub): quality,
+    deviation, coverage and holes, stage by stage (best of ``repeat``), and the deviation of a
+    mesh part without the scanner's triangle hints (every point through the BVH)."""
+    from allscan_sim import pipeline
+    from allscan_sim.scenario import Scenario
+
+    scale = max(millions, 0.05)
+    cases = [
+        (
+            "sphere",
+            None,
+            {"scanner.points_per_line": max(10, round(180 * scale)), "scanner.frame_rate_hz": 60.0},
+        ),
+        (
+            "hub (2 560 faces)",
+            REPO / "scenarios" / "mesh_hub.toml",
+            {"scanner.points_per_line": max(10, round(140 * scale)), "scanner.frame_rate_hz": 180.0},
+        ),
+    ]
+    rows, notes = [], []
+    for label, path, values in cases:
+        if not millions:  # the smoke test: few samples too
+            values = {**values, "target.max_gap_mm": 15.0}
+        scenario = Scenario.load(path).with_values(values)
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            run = pipeline.run(scenario.build(), workdir=Path(tmp))
+            simulated = time.perf_counter() - t0
+            times = _evaluation_stages(run, repeat)
+            rows.append((label, len(run.cloud), len(run.job.samples), times, run.metrics_seconds, simulated))
+            if path is not None:  # a mesh: the same points without the hit triangles
+                count, seconds = _unhinted_deviation(run, repeat)
+                notes.append(
+                    f"Without the scanner's triangle hints (every point through fcpw's BVH, then the exact "
+                    f"distance): {seconds / count * 1e6:.2f} s per million points of the hub "
+                    f"({count:,} points in {seconds:.2f} s)."
+                )
+    head = ["stage", *(f"{r[0]}: {r[1]:,} points, {r[2]:,} samples" for r in rows)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for stage in rows[0][3]:
+        lines.append(f"| {stage} | " + " | ".join(f"{r[3][stage]:.2f} s" for r in rows) + " |")
+    lines.append(
+        "| whole evaluation in the run (incl. density, sphere fit, metrics) | "
+        + " | ".join(f"{r[4]:.2f} s" for r in rows)
+        + " |"
+    )
+    lines.append("| the run (scan and evaluation) | " + " | ".join(f"{r[5]:.1f} s" for r in rows) + " |")
+    today = datetime.date.today().isoformat()
+    return "\n".join(
+        [
+            f"## Evaluation of a scan of about {scale:g} M points: quality, deviation, coverage, holes "
+            f"(best of {repeat}; `python scripts/bench.py --only evaluation` on {today}, {machine()})",
+            "",
+            *lines,
+            "",
+            *notes,
+            "",
+            "Target: the deviation of 10 M points in a few seconds (analytic on the sphere; on a mesh the "
+            "hit triangle's plane, certified, for nearly every point, fcpw's BVH for the rest).",
+            "",
+        ]
+    )
+
+
 SECTIONS: dict[str, Callable[[int, int], str]] = {
     "startup": bench_startup,
     "kinematics": bench_kinematics,
@@ -688,6 +785,7 @@ SECTIONS: dict[str, Callable[[int, int], str]] = {
     "parallel": bench_parallel,
     "scaling": bench_scaling,
     "env": bench_env,
+    "evaluation": bench_evaluation,
 }
 FULL_SIZES = {
     "startup": 0,
@@ -697,6 +795,7 @@ FULL_SIZES = {
     "parallel": 8,
     "scaling": 1,
     "env": 300,
+    "evaluation": 10,
 }
 QUICK_SIZES = {
     "startup": 0,
@@ -706,6 +805,7 @@ QUICK_SIZES = {
     "parallel": 1,
     "scaling": 0,
     "env": 5,
+    "evaluation": 0,
 }
 
 

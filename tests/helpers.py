@@ -169,6 +169,24 @@ BAD = [
     ("[checks]\nmax_unreachable = -1\n", r"checks.max_unreachable: must be >= 0 and <= 1000000000, got -1"),
     ("path = 3\n", r"path: expected a table, got 3 \(integer\)"),  # a top-level key, not a table
     ("[path]\nstrategy = 'raster'\ndirection = [0, 0, 1]\n", r"path.direction: must have a horizontal"),
+    # Quality limits outside their physical ranges, a tolerance <= 0, the coverage rule:
+    (
+        "[target]\nmax_incidence_deg = 90\n",
+        r"target.max_incidence_deg: must be > 0 and < 90, got 90",
+    ),
+    ("[target]\nmax_incidence_deg = 0\n", r"target.max_incidence_deg: must be > 0 and < 90, got 0"),
+    ("[target]\nmax_sigma_mm = 0\n", r"target.max_sigma_mm: must be > 0 and <= 10, got 0"),
+    ("[target]\nmax_sigma_mm = -0.01\n", r"target.max_sigma_mm: must be > 0 and <= 10, got -0.01"),
+    ("[target]\nmax_depth_offset = 1.5\n", r"target.max_depth_offset: must be > 0 and <= 1, got 1.5"),
+    ("[target]\ntolerance_mm = 0\n", r"target.tolerance_mm: must be > 0 and <= 100, got 0"),
+    ("[target]\ntolerance_mm = -0.1\n", r"target.tolerance_mm: must be > 0 and <= 100, got -0.1"),
+    ("[target]\nmax_gap_mm = 0.1\n", r"target.max_gap_mm: must be >= 0.2 and <= 100, got 0.1"),
+    ("[target]\nmin_hole_mm2 = -1\n", r"target.min_hole_mm2: must be >= 0"),
+    ("[checks]\nmax_hole_mm2 = -1\n", r"checks.max_hole_mm2: must be >= 0"),
+    (
+        "[target]\nmin_points_per_cell = 10\n",
+        r"target.min_points_per_cell: no longer a key: coverage now counts the area within target.max_gap_mm",
+    ),
     ("[path\nstrategy = 'rings'\n", r"scenario: TOML syntax error: .*\(at line 1, column 6\)"),
     ("[path]\nspeed_mm_s = = 3\n", r"TOML syntax error: .*\(at line 2, column 14\)"),
 ]

@@ -30,7 +30,7 @@ points_per_line = 20
 frame_rate_hz = 10.0
 [target]
 cell_mm = 80.0
-min_points_per_cell = 2
+max_gap_mm = 20.0
 """
 FAR_SIDE = [0.0, 0.9, 0.0, 0.0, 0.0]  # alpha 0, beta 52 deg, untilted: out of the arm's reach
 SELF_COLLISION = [3.222, 0.873, 0.035, 2.145, -2.723]  # the elbow meets the shoulder (link2/link4)
@@ -134,10 +134,10 @@ def test_preview_gives_the_step_reward_and_leaves_the_state():
     env = small_env("pass", coverage_goal=1.0)
     env.reset()
     for action in random_actions(env, 4, seed=5):
-        before = (env.q.copy(), env.counts.copy(), env.time, env.frame)
+        before = (env.q.copy(), env.sampler.sampled_at.copy(), env.time, env.frame)
         preview = env.preview(action)
         np.testing.assert_array_equal(env.q, before[0])
-        np.testing.assert_array_equal(env.counts, before[1])
+        np.testing.assert_array_equal(env.sampler.sampled_at, before[1])
         assert (env.time, env.frame) == before[2:]
         step = env.step(action)
         assert step.reward == preview.reward and env.last == preview
@@ -151,15 +151,18 @@ def test_reward_is_new_area_minus_time_cost():
     last = env.last
     assert last.status == "ok" and last.new_area > 0 and last.seconds > 0
     assert step.reward == pytest.approx(last.new_area - 1e-3 * last.seconds)
-    assert last.new_area == pytest.approx(env.cell_areas[step.observation["coverage_map"] >= 1].sum())
+    # From a reset, the new area is all the coverage: the sampled area; and, cell by cell, the
+    # map's fractions of the cells' areas (to the samples' discretisation: 10 mm, cells 80 mm).
+    assert last.new_area == pytest.approx(step.observation["coverage"] * env.samples.area)
+    assert last.new_area == pytest.approx(float(step.observation["coverage_map"] @ env.cell_areas), rel=0.05)
     assert step.observation["frame_points"] > 0 and step.observation["step_points"] > 0
     assert (
         step.observation["frame_rejected"].sum() + step.observation["frame_points"]
         == env.scanner.rays_per_frame
     )
-    env.step(view)  # every cell a ray hits now holds two points (min_points_per_cell)
-    again = env.step(view)  # the same view again: nothing new, one frame of time
-    assert env.last.new_area == 0.0 and again.reward == pytest.approx(-1e-3 / env.scanner.frame_rate)
+    again = env.step(view)  # the same view again: only the noise moves, about nothing new
+    assert env.last.new_area < 1e-3 * last.new_area
+    assert again.reward == pytest.approx(env.last.new_area - 1e-3 / env.scanner.frame_rate)
 
 
 @pytest.mark.parametrize(

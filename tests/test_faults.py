@@ -29,9 +29,10 @@ beta_max_deg = 20.0
 points_per_line = 30
 [target]
 beta_max_deg = 20.0
-min_points_per_cell = 3
+max_gap_mm = 10.0
 [checks]
 min_density_per_mm2 = 0.0
+max_hole_mm2 = 10000.0
 """
 LONG = QUICK.replace("points_per_line = 30", "points_per_line = 400\nframe_rate_hz = 600.0")
 
@@ -54,7 +55,10 @@ def test_a_signal_mid_scan_leaves_the_previous_outputs(signum, code, tmp_path):
     first = [sys.executable, "-m", "allscan_sim", "run", str(quick), "--out", str(out), "--quiet"]
     assert subprocess.run(first, check=False).returncode == 0
     before = snapshot(out)
-    assert set(before) == {"cloud.ply", "joints.csv", "metrics.json", "scan.rrd", "waypoints.csv"}
+    assert set(before) == {
+        *("cells.csv", "cloud.ply", "coverage.png", "joints.csv", "metrics.json", "report.md"),
+        *("scan.rrd", "waypoints.csv"),
+    }
     process = subprocess.Popen(  # pipes, no terminal: no progress bar
         [sys.executable, "-m", "allscan_sim", "run", str(long), "--out", str(out), "--quiet"],
         stdin=subprocess.DEVNULL,
@@ -113,7 +117,10 @@ def test_a_run_without_recording_removes_an_old_recording(tmp_path):
     assert (out / "scan.rrd").is_file()
     assert cli.main(["run", str(quick), "--out", str(out), "--quiet", "--no-rrd"]) == 0
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["cloud.ply", "joints.csv", "metrics.json", "waypoints.csv"]
+    assert names == [
+        *("cells.csv", "cloud.ply", "coverage.png", "joints.csv", "metrics.json", "report.md"),
+        "waypoints.csv",
+    ]
 
 
 def test_scans_do_not_depend_on_the_order_frames_run_in():

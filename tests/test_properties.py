@@ -10,8 +10,8 @@ from helpers import ROOT, THESIS_STANDOFF
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from allscan_sim import config, kinematics, metrics, paths
-from allscan_sim.cloud import records
+from allscan_sim import config, kinematics, paths
+from allscan_sim.coverage import Sampler, Samples
 from allscan_sim.errors import ScenarioError
 from allscan_sim.scenario import Scenario
 from allscan_sim.surfaces import Sphere
@@ -99,16 +99,16 @@ TARGET = SPHERE.target_cells(0.1, beta_max=np.radians(60))
 @given(
     first=st.lists(st.tuples(st.floats(0, 2 * np.pi), st.floats(0, np.pi)), max_size=300),
     added=st.lists(st.tuples(st.floats(0, 2 * np.pi), st.floats(0, np.pi)), max_size=300),
-    need=st.integers(1, 4),
+    gap=st.floats(0.01, 0.2),
 )
-def test_coverage_never_drops_when_points_are_added(first, added, need):
+def test_coverage_never_drops_when_points_are_added(first, added, gap):
+    samples = Samples.of(TARGET, gap / 2)
+
     def cover(angles):
         a = np.array(angles, dtype=float).reshape(-1, 2)
-        p = SPHERE.point(a[:, 0], a[:, 1])
-        cloud = records(p, p, np.zeros(len(p)), np.zeros(len(p)), 0)
-        return metrics.coverage_fraction(
-            TARGET, metrics.cell_counts(TARGET, metrics.locate_cloud(TARGET, cloud)), need
-        )
+        sampler = Sampler(samples, gap)
+        sampler.mark(SPHERE.point(a[:, 0], a[:, 1]), np.zeros(len(a), dtype=int))
+        return sampler.fraction
 
     assert cover(first + added) >= cover(first)
 

@@ -85,6 +85,7 @@ def test_recording_holds_every_documented_entity(default_recording):
     frames, scan_frames = m["frames"], m["scan_frames"]
     expected_rows = {
         "/world/cloud": frames,
+        "/world/deviation": frames,
         "/world/scanner/laser": scan_frames,
         "/world/scanner/beam": scan_frames,
         "/world/scanner/depth_of_field": scan_frames,
@@ -102,12 +103,31 @@ def test_recording_holds_every_documented_entity(default_recording):
     # Static entities: part geometry, path, waypoints, metrics, view coordinates, blueprint.
     static = {c.entity_path for c in RrdReader(out / "scan.rrd").stream() if c.is_static}
     assert {"/world", "/world/path", "/world/waypoints", "/world/part", "/metrics"} <= static
+    assert {"/world/holes/samples", "/world/holes/centers"} <= static
     assert RrdReader(out / "scan.rrd").blueprints()
     # The cloud in the recording is cloud.ply, frame by frame.
     cloud = PlyData.read(str(out / "cloud.ply"))["vertex"].data
     per_frame = np.bincount(cloud["frame"], minlength=frames)
     assert sum(points["/world/cloud"]) == len(cloud) == m["points"]
-    assert points["/world/cloud"] == per_frame.tolist()
+    assert points["/world/cloud"] == per_frame.tolist() == points["/world/deviation"]
+
+
+def test_recording_marks_the_holes(default_recording):
+    """The largest hole's label and the unsampled samples, as metrics.json lists them."""
+    import json
+
+    m = json.loads((default_recording / "metrics.json").read_text())["metrics"]
+    largest = m["holes"]["largest"]
+    labels, samples = [], 0
+    for chunk in RrdReader(default_recording / "scan.rrd").stream():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == "/world/holes/centers":
+            column = next(n for n in batch.schema.names if n.endswith(":labels"))
+            labels += pc.list_flatten(batch.column(column)).to_pylist()
+        if chunk.entity_path == "/world/holes/samples":
+            samples += len(pc.list_flatten(batch.column("Points3D:positions")))
+    assert labels[0] == f"hole 1: {largest['area_mm2']:,.0f} mm²"
+    assert samples > 0
 
 
 def test_recorded_cloud_positions_equal_the_ply(default_recording):

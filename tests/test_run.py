@@ -15,11 +15,9 @@ import trimesh
 from helpers import SCENARIOS
 from plyfile import PlyData
 
-from allscan_sim import config, fitting, metrics, pipeline
-from allscan_sim.cloud import records
+from allscan_sim import config, fitting, pipeline
 from allscan_sim.raycast import NOISE_TRUNCATION
 from allscan_sim.scenario import Scenario
-from allscan_sim.surfaces import Sphere
 
 VOLATILE = {"wall_time_s", "real_time_factor"}  # measured, not simulated
 
@@ -64,12 +62,16 @@ def test_default_scenario_passes_its_checks(default_run):
         "max_collisions",
         "min_density_per_mm2",
         "min_points",
+        "max_hole_mm2",
     }
     assert f"coverage {m['coverage']:.1%} of " in result.stdout and m["coverage"] >= 0.95
     assert sorted(p.name for p in out.iterdir()) == [
+        "cells.csv",
         "cloud.ply",
+        "coverage.png",
         "joints.csv",
         "metrics.json",
+        "report.md",
         "waypoints.csv",
     ]
 
@@ -113,7 +115,10 @@ def test_outputs_open_in_other_readers(default_run):
     cloud = trimesh.load(out / "cloud.ply")  # a second PLY reader
     assert len(cloud.vertices) == doc["metrics"]["points"]
     names = read_cloud(out / "cloud.ply").dtype.names
-    assert names == ("x", "y", "z", "nx", "ny", "nz", "incidence_deg", "standoff_error_mm", "frame")
+    assert names == (
+        *("x", "y", "z", "nx", "ny", "nz", "incidence_deg", "standoff_error_mm", "frame"),
+        *("face", "sigma_mm", "deviation_mm", "quality"),
+    )
     with open(out / "joints.csv") as handle:
         rows = list(csv.DictReader(handle))
     assert len(rows) == doc["metrics"]["frames"]
@@ -239,7 +244,7 @@ frame_rate_hz = {frame_rate}
 [target]
 beta_max_deg = 20.0
 cell_mm = 25.0
-min_points_per_cell = 5
+max_gap_mm = 5.0
 """
     return Scenario(config.parse(text), SCENARIOS, "small")
 
@@ -248,17 +253,6 @@ def test_doubling_the_frame_rate_never_lowers_coverage():
     coverages = [pipeline.run(small_scenario(rate).build()).metrics.coverage for rate in (4.0, 8.0, 16.0)]
     assert coverages[0] <= coverages[1] <= coverages[2]
     assert coverages[0] < coverages[2]  # the sparse scan really is sparser
-
-
-def test_coverage_counts_cells_by_area():
-    sphere = Sphere(np.array([0.0, 0.0, 0.0]), 1.0)
-    target = sphere.target_cells(0.2, beta_max=np.radians(90))
-    assert target.area == pytest.approx(2 * np.pi)
-    points = np.repeat(target.centers[:10], 3, axis=0)
-    cloud = records(points, points, np.zeros(len(points)), np.zeros(len(points)), 0)
-    counts = metrics.cell_counts(target, metrics.locate_cloud(target, cloud))
-    assert metrics.coverage_fraction(target, counts, 3) == pytest.approx(10 / len(target))
-    assert metrics.coverage_fraction(target, counts, 4) == 0.0
 
 
 def test_checks_compare_with_their_thresholds():
@@ -270,8 +264,9 @@ def test_checks_compare_with_their_thresholds():
         collisions=dataclasses.replace(m.collisions, frames=0),
         density_per_mm2=dataclasses.replace(m.density_per_mm2, p5=0.1),
         points=0,
+        holes=dataclasses.replace(m.holes, largest_mm2=900.0),
     )
-    checks = Scenario.load().checks()  # the defaults: 0.95, 0, 0, 0.05, 1
+    checks = Scenario.load().checks()  # the defaults: 0.95, 0, 0, 0.05, 1, 6000 mm²
     evaluated = checks.evaluate(m)
     results = {c.name: c.passed for c in evaluated}
     assert results == {
@@ -280,6 +275,7 @@ def test_checks_compare_with_their_thresholds():
         "max_collisions": True,
         "min_density_per_mm2": True,
         "min_points": False,  # a scan that measured nothing fails
+        "max_hole_mm2": True,
     }
     assert [c.to_json() for c in evaluated] == [
         {"name": "min_coverage", "value": 0.9, "threshold": 0.95, "op": ">=", "passed": False},
@@ -287,6 +283,7 @@ def test_checks_compare_with_their_thresholds():
         {"name": "max_collisions", "value": 0, "threshold": 0, "op": "<=", "passed": True},
         {"name": "min_density_per_mm2", "value": 0.1, "threshold": 0.05, "op": ">=", "passed": True},
         {"name": "min_points", "value": 0, "threshold": 1, "op": ">=", "passed": False},
+        {"name": "max_hole_mm2", "value": 900.0, "threshold": 6000.0, "op": "<=", "passed": True},
     ]
     relaxed = dataclasses.replace(checks, min_coverage=0.9, max_unreachable=2, min_points=0)
     assert all(c.passed for c in relaxed.evaluate(m))
@@ -334,8 +331,9 @@ def test_several_scenarios_run_side_by_side(tmp_path):
         result = allscan(
             "run", str(small), str(other), "--out", str(tmp_path / workers), "--no-rrd", "--workers", workers
         )
-        assert result.returncode == 1, result.stderr  # sparse scans: their density checks fail ...
-        assert "checks failed: small: min_density_per_mm2, other: min_density_per_mm2" in result.stderr
+        assert result.returncode == 1, result.stderr  # sparse scans: their coverage checks fail ...
+        failed = "small: min_coverage, small: max_hole_mm2, other: min_coverage, other: max_hole_mm2"
+        assert f"checks failed: {failed}" in result.stderr
         assert "scenario small:" in result.stdout and "scenario other:" in result.stdout  # ... both ran
     for name in ("small", "other"):
         for file in ("cloud.ply", "joints.csv"):

@@ -150,7 +150,7 @@ def test_the_robot_occludes_the_laser():
     caster = RayCaster(cell, spec)
     pose = cell.site_pose("scanner")
     link4 = cell.data.body("link4").xpos
-    _, geomid, _ = caster.cast(
+    _, geomid, _, _ = caster.cast(
         pose[:3, 3], ((link4 - pose[:3, 3]) / np.linalg.norm(link4 - pose[:3, 3]))[None]
     )
     assert geomid[0] >= 0 and cell.model.geom_bodyid[geomid[0]] in {
@@ -158,7 +158,7 @@ def test_the_robot_occludes_the_laser():
     }
     # The scanner's own body is never hit: a ray from the emitter backwards through it.
     back = -pose[:3, 2]
-    _, geomid, _ = caster.cast(pose[:3, 3], back[None])
+    _, geomid, _, _ = caster.cast(pose[:3, 3], back[None])
     assert cell.model.geom_bodyid[geomid[0]] != cell.scanner_body
 
 
@@ -194,8 +194,8 @@ def test_embree_part_rays_equal_mujoco_mesh_rays(rng):
         origin = rng.uniform([1.2, -0.5, 0.3], [2.2, 0.5, 1.5])
         directions = rng.normal(size=(250, 3)) + [0.0, 0.0, -1.0]
         directions /= np.linalg.norm(directions, axis=1, keepdims=True)
-        d1, g1, n1 = (a.copy() for a in fast.cast(origin, directions))
-        d2, g2, n2 = (a.copy() for a in plain.cast(origin, directions))
+        d1, g1, n1, _ = (a.copy() for a in fast.cast(origin, directions))
+        d2, g2, n2, _ = (a.copy() for a in plain.cast(origin, directions))
         np.testing.assert_array_equal(g1, g2)
         np.testing.assert_allclose(d1, d2, atol=1e-6)  # Embree is single precision
         on_part = fast.is_part[g1]
@@ -224,7 +224,7 @@ def test_multiray_equals_ray_on_every_shipped_scene(name, cell, rng):
         origin = rng.uniform([-1.0, -2.0, 0.05], [3.5, 2.0, 3.0])
         directions = rng.normal(size=(250, 3))
         directions /= np.linalg.norm(directions, axis=1, keepdims=True)
-        dist, ids, _ = (a.copy() for a in caster.cast(origin, directions))
+        dist, ids, _, _ = (a.copy() for a in caster.cast(origin, directions))
         for k in range(len(directions)):
             single = mujoco.mj_ray(
                 m, d, origin, directions[k], caster.geomgroup, 1, cell.scanner_body, geomid

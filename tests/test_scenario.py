@@ -49,7 +49,9 @@ def test_conversion_to_si():
     assert job.speed == pytest.approx(0.1)
     assert job.max_tilt == pytest.approx(np.radians(30))
     assert job.waypoint_spacing == pytest.approx(0.02)
-    assert job.min_points_per_cell == 10
+    assert job.coverage.max_gap == pytest.approx(0.003)
+    assert job.quality.max_incidence == pytest.approx(np.radians(50))
+    assert job.tolerance == pytest.approx(1e-4)
     sphere = job.surface
     np.testing.assert_allclose(sphere.center, [1.8, 0, 0])
     assert sphere.radius == pytest.approx(0.6358)

@@ -97,6 +97,19 @@ FILE_CASES = {  # name: (arguments for the case's files in a folder, expected me
         f"--seed: must be >= 0 and <= {2**63 - 1}, got -3",
     ),
     "unknown option": (lambda d: ["run", "--speed", "3"], "unrecognized arguments: --speed"),
+    "--junit a directory": (lambda d: ["run", "--junit", str(d)], "--junit: {d} is a directory"),
+    "--junit under a file": (
+        lambda d: ["run", "--junit", str(write(d / "plain", "x") / "junit.xml")],
+        "--junit: cannot write {d}/plain/junit.xml: {d}/plain exists and is not a directory",
+    ),
+    "--junit not creatable": (
+        lambda d: ["run", "--junit", "/proc/allscan-test/junit.xml"],
+        "--junit: cannot write /proc/allscan-test/junit.xml: cannot create /proc/allscan-test",
+    ),
+    "--junit over the scenario": (
+        lambda d: ["run", str(write(d / "s.toml", "")), "--junit", str(d / "s.toml")],
+        "--junit: {d}/s.toml would overwrite the input",
+    ),
     "unknown command": (lambda d: ["scan"], "invalid choice: 'scan'"),
 }
 
@@ -112,7 +125,8 @@ def test_bad_files_and_options(case, tmp_path, capsys):
         code, err = run_cli(args, capsys)
     except SystemExit as stop:  # argparse's own errors exit from inside parse_args
         code, err = stop.code, capsys.readouterr().err
-    assert_clean_failure(code, err, out, re.escape(expected))
+    assert_clean_failure(code, err, out, re.escape(expected.replace("{d}", str(tmp_path))))
+    assert not list(tmp_path.rglob("junit.xml"))
 
 
 def test_output_directory_that_is_a_file(tmp_path, capsys):

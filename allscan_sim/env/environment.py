@@ -32,8 +32,9 @@ The tilt rotates the nominal pose by ``tilt`` about the tangent axis at ``tilt_d
 the stripe axis, about the beam point (``paths.tool_poses``), the roll turns it about the
 approach. Actions outside the bounds of ``action_spec()`` are clipped to them.
 
-Reward: newly covered target area (m², cells reaching ``min_points_per_cell`` accepted points
-during the step) minus ``time_cost`` (m² per second) times the step's seconds (move and scan);
+Reward: newly covered target area (m², the target's area that came within ``target.max_gap_mm``
+of a qualified point during the step: the coverage of ``coverage``, as a run measures it) minus
+``time_cost`` (m² per second) times the step's seconds (move and scan);
 a refused step gives ``-penalty`` (m²). Episodes end (``LAST``) when the coverage reaches
 ``coverage_goal`` (a termination: discount 0), or when the time budget or the step limit is used
 up (a truncation: discount 1). Stepping after ``LAST`` starts a new episode (dm_env's contract).
@@ -57,9 +58,9 @@ from dm_env import specs
 
 from .. import kinematics, transforms
 from ..cloud import CloudWriter, xyz
+from ..coverage import Sampler
 from ..errors import AllscanError
 from ..job import ScanJob
-from ..metrics import coverage_fraction
 from ..paths import Waypoints
 from ..pipeline import CLOUD_FILE, HIT_STRIDE, Run, evaluate
 from ..planning import (
@@ -131,12 +132,11 @@ class StepPreview:
 
 @dataclass
 class _Executed:
-    """The frames a step executed: its trajectory, the coverage counts after it (None once
-    committed: the episode keeps the counts of the current state only), its cloud records per
-    scanned frame and its frames' scans."""
+    """The frames a step executed: its trajectory, the coverage samples it newly sampled and the
+    frame of each, its cloud records per scanned frame and its frames' scans."""
 
     trajectory: Trajectory
-    counts: np.ndarray | None
+    reached: tuple[np.ndarray, np.ndarray]
     cloud: list[np.ndarray]
     scans: FrameScans
 
@@ -209,12 +209,12 @@ class ScanEnv(dm_env.Environment):
         self.caster = RayCaster(self.cell, self.scanner)
         self.speed = job.speed
         self.frame_spacing = self.speed / self.scanner.frame_rate  # m between scan frames of a pass
-        self.need = job.min_points_per_cell
         self.coverage_goal = job.checks.min_coverage if coverage_goal is None else coverage_goal
         self.time_budget, self.max_steps = time_budget, max_steps
         self.time_cost, self.penalty = time_cost, penalty
         self.log, self.keep_hits = log, keep_hits
         self.chart = job.surface.chart(self.frame_spacing)
+        self.samples = job.samples
         self.cell_coordinates = self.chart.coordinates(self.target.centers)  # (M, 2) in (u, v)
         self._action_spec = self._make_action_spec(max_pass_length)
         self._lower, self._upper = self._action_spec.minimum, self._action_spec.maximum
@@ -264,9 +264,9 @@ class ScanEnv(dm_env.Environment):
 
     def observation_spec(self) -> dict[str, specs.Array]:
         """joints (6,) rad, DH convention; scanner_pose (7,) world_from_scanner as position (m)
-        and unit quaternion (w, x, y, z); coverage_map (M,) float32 per target cell
-        min(points / min_points_per_cell, 1) (1: covered; cells as ``cell_coordinates``);
-        coverage () covered area fraction; frame_points () and frame_rejected (5,) the accepted
+        and unit quaternion (w, x, y, z); coverage_map (M,) float32 per target cell its sampled
+        area fraction (1: covered; cells as ``cell_coordinates``); coverage () the coverage
+        (sampled area fraction of the target); frame_points () and frame_rejected (5,) the accepted
         points and rejected rays (by ``scanner.REJECT_REASONS``) of the last frame the last step
         scanned; step_points, step_rejected the same summed over the last step's frames;
         time () simulated seconds since the reset; move_status () index into MOVE_STATUSES."""
@@ -281,7 +281,7 @@ class ScanEnv(dm_env.Environment):
     # -- state -----------------------------------------------------------------------------
     def _reset_state(self) -> None:
         self.q = START_JOINTS.copy()
-        self.counts = np.zeros(len(self.target), dtype=np.int64)
+        self.sampler = Sampler(self.samples, self.job.coverage.max_gap)
         self.time = 0.0
         self.frame = 0  # index of the next frame executed (keys its noise)
         self.steps = self.points = 0
@@ -296,7 +296,7 @@ class ScanEnv(dm_env.Environment):
 
     @property
     def coverage(self) -> float:
-        return coverage_fraction(self.target, self.counts, self.need)
+        return self.sampler.fraction
 
     def _observation(self) -> dict[str, np.ndarray | np.generic]:
         pose = kinematics.fk(self.q, "scanner")
@@ -304,7 +304,9 @@ class ScanEnv(dm_env.Environment):
         return {
             "joints": self.q.astype(np.float64),
             "scanner_pose": np.concatenate([pose[:3, 3], quat]),
-            "coverage_map": np.minimum(self.counts / self.need, 1.0).astype(np.float32),
+            "coverage_map": self.samples.cell_fraction(self.sampler.sampled, self.target.centers).astype(
+                np.float32
+            ),
             "coverage": np.float64(min(self.coverage, 1.0)),
             "frame_points": np.int64(self._frame_points),
             "frame_rejected": self._frame_rejected.copy(),
@@ -406,10 +408,10 @@ class ScanEnv(dm_env.Environment):
         if scans.collisions:
             _, body, other, _ = scans.collisions[0]
             return self._refused(a, "collision", f"{body}/{other}", path)
-        cells = self.target.locate(xyz(np.concatenate(cloud)))
-        counts = self.counts + np.bincount(cells[cells >= 0], minlength=len(self.target))
-        before, after = self.counts >= self.need, counts >= self.need
-        new_area = float(self.target.areas[after & ~before].sum())
+        records = np.concatenate(cloud)
+        good = self.job.quality.classify(records, self.scanner)[1] == 0
+        reached = self.sampler.reached(xyz(records)[good], np.asarray(records["frame"])[good])
+        new_area = float(self.samples.areas[reached[0]].sum())
         seconds = float(tr.time[-1])
         # The link move and the frame into the pass; without a link the step continues the last
         # scanned run (see episode_run), its first frame too: times as coverage.metrics counts them.
@@ -419,14 +421,14 @@ class ScanEnv(dm_env.Environment):
             status="ok",
             reason="",
             new_area=new_area,
-            coverage=coverage_fraction(self.target, counts, self.need),
+            coverage=self.coverage + new_area / self.samples.area if self.samples.area > 0 else 0.0,
             seconds=seconds,
             move_seconds=move_seconds,
             frames=n,
             scan_frames=len(scan_idx),
             points=int(scans.accepted.sum()),
         )
-        return _Simulated(preview, a, path, _Executed(tr, counts, cloud, scans))
+        return _Simulated(preview, a, path, _Executed(tr, reached, cloud, scans))
 
     def _commit(self, s: _Simulated) -> None:
         self.steps += 1
@@ -445,15 +447,13 @@ class ScanEnv(dm_env.Environment):
             self._frame_points, self._frame_rejected = int(scans.accepted[last]), scans.rejected[last].copy()
             self._step_points, self._step_rejected = int(scans.accepted.sum()), scans.rejected.sum(axis=0)
             self.q = tr.q[-1].copy()
-            assert s.executed.counts is not None
-            self.counts = s.executed.counts
+            index, frames = s.executed.reached
+            self.sampler.sampled_at[index] = frames
             self.time += s.preview.seconds
             self.travel_time += s.preview.move_seconds
             self.frame += len(tr.q)
             self.points += s.preview.points
         if self.log:
-            if s.executed is not None:
-                s.executed.counts = None  # the episode keeps the counts of the current state only
             self._episode.append(s)
 
     # -- the episode -----------------------------------------------------------------------
@@ -461,7 +461,7 @@ class ScanEnv(dm_env.Environment):
         """The episode so far: coverage, times (s), steps and refused moves."""
         return {
             "coverage": self.coverage,
-            "covered_area_m2": float(self.target.areas[self.counts >= self.need].sum()),
+            "covered_area_m2": float(self.samples.areas[self.sampler.sampled].sum()),
             "time_s": self.time,
             "scan_time_s": self.time - self.travel_time,
             "travel_time_s": self.travel_time,
