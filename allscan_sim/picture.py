@@ -29,7 +29,7 @@ BACKGROUND = (255, 255, 255)
 GREENS = np.array([[199, 233, 192], [116, 196, 118], [35, 139, 69], [0, 68, 27]], dtype=float)
 PATH = "#1f4e9c"
 PIXELS = 900  # raster size along its longer side
-MARGIN = (70, 190, 70, 60)  # left, right, top, bottom (PNG pixels): title, colour bar, legend
+MARGIN = (70, 200, 70, 60)  # left, right, top, bottom (PNG pixels): title, colour bar, legend
 FILL = 1.5  # a pixel shows the nearest sample within 1.5 sample spacings
 METADATA_KEY = "allscan:raster"
 
@@ -253,7 +253,7 @@ def write_png(path: Path, run: Run) -> None:
         ),
         Line2D([], [], color=PATH, lw=0.8, label="path"),
         Line2D([], [], color="black", marker="o", mfc="none", ls="", label="hole: width, number"),
-        Line2D([], [], color="black", marker="x", ls="", label="nearest waypoints (largest hole)"),
+        Line2D([], [], color="black", marker="x", ls="", label="nearest waypoints"),
         Line2D([], [], color="#c51b8a", marker="o", ms=3, ls="", label="unreachable waypoint"),
     ]
     fig.legend(
