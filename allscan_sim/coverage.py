@@ -88,11 +88,23 @@ class Samples:
 
         return cKDTree(self.points)
 
-    def cell_fraction(self, sampled: np.ndarray, centers: np.ndarray) -> np.ndarray:
-        """The sampled area fraction (M,) of each cell; a cell without a sample of its own (one
-        smaller than the spacing) takes that of the sample nearest its centre (``centers`` (M, 3))."""
-        total = np.bincount(self.cells, self.areas, minlength=self.cell_count)
-        hit = np.bincount(self.cells, np.where(sampled, self.areas, 0.0), minlength=self.cell_count)
+    @functools.cached_property
+    def cell_area(self) -> np.ndarray:
+        """(M,) m², the samples' area in each cell."""
+        return np.bincount(self.cells, self.areas, minlength=self.cell_count)
+
+    def cell_fraction(
+        self, sampled: np.ndarray, centers: np.ndarray, sampled_area: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The sampled area fraction (M,) of each cell (``sampled_area`` (M,): the cells' sampled
+        area, where known); a cell without a sample of its own (one smaller than the spacing)
+        takes that of the sample nearest its centre (``centers`` (M, 3))."""
+        total = self.cell_area
+        hit = (
+            np.bincount(self.cells, np.where(sampled, self.areas, 0.0), minlength=self.cell_count)
+            if sampled_area is None
+            else sampled_area
+        )
         fraction = np.divide(hit, total, out=np.zeros(self.cell_count), where=total > 0)
         empty = np.flatnonzero(total == 0)
         if len(empty) and len(self):
@@ -111,6 +123,8 @@ class Sampler:
     def __init__(self, samples: Samples, max_gap: float):
         self.samples, self.max_gap = samples, max_gap
         self.sampled_at = np.full(len(samples), -1, dtype=np.int64)
+        self.sampled_area = 0.0  # m², kept up to date by ``commit``
+        self.cell_sampled_area = np.zeros(samples.cell_count)  # (M,) m²
         self.voxel = 2.0 * max_gap
         points = samples.points
         self.origin = (points.min(axis=0) if len(points) else np.zeros(3)) - 1.5 * self.voxel
@@ -161,7 +175,20 @@ class Sampler:
     @property
     def fraction(self) -> float:
         total = self.samples.area
-        return float(self.samples.areas[self.sampled].sum() / total) if total > 0 else 0.0
+        return self.sampled_area / total if total > 0 else 0.0
+
+    def cell_fraction(self, centers: np.ndarray) -> np.ndarray:
+        """The sampled area fraction (M,) of each cell so far (``Samples.cell_fraction``)."""
+        return self.samples.cell_fraction(self.sampled, centers, self.cell_sampled_area)
+
+    def commit(self, index: np.ndarray, frames: np.ndarray) -> None:
+        """Mark samples ``index`` (not yet sampled; from ``reached``) as sampled at ``frames``."""
+        self.sampled_at[index] = frames
+        area = self.samples.areas[index]
+        self.sampled_area += float(area.sum())
+        self.cell_sampled_area += np.bincount(
+            self.samples.cells[index], area, minlength=len(self.cell_sampled_area)
+        )
 
     def reached(self, points: np.ndarray, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The samples not yet sampled that ``points`` (N, 3) sample, and the frame (from
@@ -187,7 +214,7 @@ class Sampler:
         new = []
         for start in range(0, len(points), BLOCK):
             index, at = self.reached(points[start : start + BLOCK], frames[start : start + BLOCK])
-            self.sampled_at[index] = at
+            self.commit(index, at)
             new.append(index)
         return np.concatenate(new) if new else np.zeros(0, dtype=np.int64)
 

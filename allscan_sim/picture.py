@@ -3,7 +3,7 @@ holes marked (matplotlib, Agg backend, imported on first use; no display needed)
 
 The picture is an orthographic view along the target's area-weighted mean normal (straight down
 on a polar cap or on faces that look up). Each pixel shows the coverage sample nearest to it
-(within 1.5 sample spacings; farther: background): sampled area in greens by the density of
+(within 1.5 sample spacings; farther: background; ``_splat``): sampled area in greens by the density of
 qualified points of its cell (pale to dark, the 5th to the 95th percentile), unsampled area in
 ``HOLE``. Over it: the path's passes, a circle (the hole's width) and a number at each listed
 hole, the waypoints nearest to the largest hole and the unreachable ones.
@@ -109,8 +109,6 @@ def cell_density(run: Run) -> np.ndarray:
 def raster(run: Run) -> tuple[np.ndarray, Raster, tuple[float, float]]:
     """The coverage image (H, W, 3) uint8, its :class:`Raster` and the density range (low,
     high) per mm² of its greens."""
-    from scipy.spatial import cKDTree
-
     samples, target = run.job.samples, run.job.target
     _, e1, e2 = view_axes(target.normals, target.areas)
     origin = (
@@ -134,20 +132,42 @@ def raster(run: Run) -> tuple[np.ndarray, Raster, tuple[float, float]]:
     covered = run.cell_fraction > 0
     low, high = np.percentile(density[covered], [5, 95]) if covered.any() else (0.0, 1.0)
     if len(samples):
-        col, row = np.meshgrid(np.arange(width), np.arange(height))
-        centres = np.stack(
-            [view.u0 + (col.ravel() + 0.5) * pixel, view.v1 - (row.ravel() + 0.5) * pixel], axis=1
-        )
-        distance, nearest = cKDTree(uv).query(centres, distance_upper_bound=FILL * spacing)
-        shown = np.isfinite(distance)
-        which = nearest[shown]
+        which = _splat(uv, view, FILL * spacing)
+        shown = which >= 0
+        which = which[shown]
         colours = np.where(
             run.sampled[which][:, None],
             colormap(density[samples.cells[which]], float(low), float(high), GREENS),
             np.array(HOLE, dtype=np.uint8),
         )
-        image.reshape(-1, 3)[shown] = colours
+        image[shown] = colours
     return image, view, (float(low), float(high))
+
+
+def _splat(uv: np.ndarray, view: Raster, reach: float) -> np.ndarray:
+    """(H, W) the sample shown by each pixel (-1: none): each sample marks the pixel it falls in
+    (the one nearest the pixel's centre wins), then empty pixels take a marked neighbour's, one
+    ring of pixels at a time, out to ``reach`` (m) from the samples."""
+    col = np.floor((uv[:, 0] - view.u0) / view.pixel).astype(int)
+    row = np.floor((view.v1 - uv[:, 1]) / view.pixel).astype(int)
+    off = np.hypot(
+        uv[:, 0] - (view.u0 + (col + 0.5) * view.pixel), view.v1 - (row + 0.5) * view.pixel - uv[:, 1]
+    )
+    order = np.argsort(-off, kind="stable")  # nearest last: it is the one that stays
+    shown = np.full((view.height, view.width), -1, dtype=np.int64)
+    shown[row[order], col[order]] = order
+    for _ in range(int(np.ceil(reach / view.pixel))):
+        empty = shown < 0
+        if not empty.any():
+            break
+        grown = shown.copy()
+        for dr, dc in ((0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1)):
+            source = shown[max(dr, 0) : view.height + min(dr, 0), max(dc, 0) : view.width + min(dc, 0)]
+            target = grown[max(-dr, 0) : view.height + min(-dr, 0), max(-dc, 0) : view.width + min(-dc, 0)]
+            fill = (target < 0) & (source >= 0)
+            target[fill] = source[fill]
+        shown = grown
+    return shown
 
 
 def _axis_name(axis: np.ndarray) -> str:
@@ -263,5 +283,7 @@ def write_png(path: Path, run: Run) -> None:
         fontsize=7,
         frameon=False,
     )
-    fig.savefig(path, dpi=dpi, metadata={METADATA_KEY: view.to_json()}, format="png")
+    fig.savefig(
+        path, dpi=dpi, metadata={METADATA_KEY: view.to_json()}, format="png", pil_kwargs={"compress_level": 3}
+    )
     plt.close(fig)

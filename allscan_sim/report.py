@@ -14,11 +14,12 @@ from .planning import WaypointStatus
 UNREACHABLE_SHOWN = 5  # unreachable waypoints listed in the summary (all are in metrics.json)
 
 
-def check_value(check: CheckResult) -> str:
-    def number(x: float) -> str:
-        return f"{x:,}" if isinstance(x, int) else f"{x:.4g}"
+def _number(x: float) -> str:
+    return f"{x:,}" if isinstance(x, int) else f"{x:.4g}"
 
-    return f"{number(check.value)} {check.op} {number(check.threshold)}"
+
+def check_value(check: CheckResult) -> str:
+    return f"{_number(check.value)} {check.op} {_number(check.threshold)}"
 
 
 def _coverage(run: Run) -> str:
@@ -163,7 +164,8 @@ def markdown(run: Run, *, picture: str | None = None) -> str:
         "| check | value | threshold | result |",
         "|---|---|---|---|",
         *(
-            f"| {c.name} | {c.value:.4g} | {c.op} {c.threshold:g} | {'PASS' if c.passed else '**FAIL**'} |"
+            f"| {c.name} | {_number(c.value)} | {c.op} {_number(c.threshold)} | "
+            + ("PASS |" if c.passed else "**FAIL** |")
             for c in run.checks
         ),
         "",

@@ -63,6 +63,14 @@ Measured with cProfile / line_profiler on the default scenario (numbers from thi
   metrics (normal equations of the sphere fit accumulate chunk by chunk), the recording and the
   PLY (a header in front of the same bytes); peak memory then grows with the target cells, not
   with the points (see Scaling).
+- **Strided record views are slow to compute on:** the cloud's records are 57 bytes wide, so
+  `xyz(chunk)` is a strided view; the deviation's einsums on it ran at half speed; one
+  contiguous copy per chunk made the mesh deviation 2x faster (10 M points: 8.8 s to 2.7 s with
+  the plane distances precomputed as offsets). Threads over the chunks were slower on 2 cores.
+- **Coverage marking asks only what can change:** a block of 32 k qualified points builds one
+  k-d tree, and only the unsampled samples in the voxels (2 gaps wide) around the block's
+  points query it, and only the points near those samples go into the tree; 10 M points mark
+  330 k samples in 2.5 s.
 - **Subdividing a sliver mesh explodes:** the hub's 2 560 faces became 369 k at edges ≤ cell/3;
   cell/2 halves the target set-up (1.7 s → 0.8 s) at the same cell quality.
 """
@@ -733,8 +741,8 @@ def bench_evaluation(millions: int, repeat: int) -> str:
         ),
     ]
     rows, notes = [], []
-    for label, path, values in cases:
-        if not millions:  # the smoke test: few samples too
+    for label, path, values in cases[: 2 if millions else 1]:  # the smoke test: the sphere, few samples
+        if not millions:
             values = {**values, "target.max_gap_mm": 15.0}
         scenario = Scenario.load(path).with_values(values)
         with tempfile.TemporaryDirectory() as tmp:

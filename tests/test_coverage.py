@@ -117,9 +117,10 @@ def test_a_skipped_ring_is_reported_as_a_hole_of_its_area_at_its_beta(skipped_ri
 def test_coverage_agrees_across_cell_sizes_on_the_same_scan(scenario, tmp_path):
     """One scan evaluated with target cells of several sizes: coverage agrees to 0.05
     percentage points (the stated tolerance; exactly on a sphere, whose samples do not depend
-    on the cells), and each cell's sampled fraction adds up to the coverage."""
+    on the cells), and each cell's sampled fraction adds up to the coverage. (The hub's 10 mm
+    cells agree too, to 0.003 points, but take 20 s to make: README.)"""
     base = Scenario.load(SCENARIOS / f"{scenario}.toml")
-    sizes = (5.0, 10.0, 20.0) if scenario == "default" else (10.0, 20.0, 40.0)
+    sizes = (5.0, 10.0, 20.0) if scenario == "default" else (15.0, 20.0, 40.0)
     run = pipeline.run(base.build())
     coverages = []
     for size in sizes:

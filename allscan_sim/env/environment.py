@@ -304,9 +304,7 @@ class ScanEnv(dm_env.Environment):
         return {
             "joints": self.q.astype(np.float64),
             "scanner_pose": np.concatenate([pose[:3, 3], quat]),
-            "coverage_map": self.samples.cell_fraction(self.sampler.sampled, self.target.centers).astype(
-                np.float32
-            ),
+            "coverage_map": self.sampler.cell_fraction(self.target.centers).astype(np.float32),
             "coverage": np.float64(min(self.coverage, 1.0)),
             "frame_points": np.int64(self._frame_points),
             "frame_rejected": self._frame_rejected.copy(),
@@ -447,8 +445,7 @@ class ScanEnv(dm_env.Environment):
             self._frame_points, self._frame_rejected = int(scans.accepted[last]), scans.rejected[last].copy()
             self._step_points, self._step_rejected = int(scans.accepted.sum()), scans.rejected.sum(axis=0)
             self.q = tr.q[-1].copy()
-            index, frames = s.executed.reached
-            self.sampler.sampled_at[index] = frames
+            self.sampler.commit(*s.executed.reached)
             self.time += s.preview.seconds
             self.travel_time += s.preview.move_seconds
             self.frame += len(tr.q)
@@ -461,7 +458,7 @@ class ScanEnv(dm_env.Environment):
         """The episode so far: coverage, times (s), steps and refused moves."""
         return {
             "coverage": self.coverage,
-            "covered_area_m2": float(self.samples.areas[self.sampler.sampled].sum()),
+            "covered_area_m2": self.sampler.sampled_area,
             "time_s": self.time,
             "scan_time_s": self.time - self.travel_time,
             "travel_time_s": self.travel_time,
