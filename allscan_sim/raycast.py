@@ -9,7 +9,8 @@ silhouette). Every rejected ray is counted under the first reason it fails. The 
 are then displaced by the range noise along their rays and moved by the frame's rigid pose
 error (``errormodel``: every draw from the frame's own counter-based streams, keyed by (seed,
 frame index, term), so a frame's points do not depend on which frames ran before it). A part
-with triangles (``Part.ray_mesh``) is cast with Embree where it is available, the rest of the
+with triangles (``Part.ray_mesh``) is cast with Embree where it is available (each point then
+knows its triangle), the rest of the
 cell with MuJoCo.
 """
 
@@ -51,6 +52,7 @@ class ScanFrame:
     normals: np.ndarray  # (K, 3) surface normals at the true hits
     incidence: np.ndarray  # (K,) rad, laser ray vs surface normal
     standoff_error: np.ndarray  # (K,) m, depth along the scanner axis minus the stand-off
+    faces: np.ndarray  # (K,) the part's triangle each point's ray hit (-1: a primitive, or unknown)
     rejected: np.ndarray  # (len(RejectReason),) int64 rays rejected per reason
     hits: np.ndarray  # (R, 3) true hit of every ray (NaN where none), for drawing the laser lines
 
@@ -65,6 +67,7 @@ class RayCaster:
         self._geomid = np.empty(rays, dtype=np.int32)
         self._dist = np.empty(rays)
         self._normal = np.empty((rays, 3))
+        self._face = np.full(rays, -1, dtype=np.int64)
         # Rays see the floor, the part and the robot's collision geoms, never the visual copies.
         # A part with triangles is handed to Embree when it is available, so MuJoCo then casts
         # against the other groups only.
@@ -89,14 +92,16 @@ class RayCaster:
     def cast(self, origin: np.ndarray, directions: np.ndarray):
         """``mj_multiRay`` from ``origin`` (3,) along unit ``directions`` (n, 3), scanner excluded.
 
-        Returns (dist (n,), geomid (n,), normal (n, 3)) views; dist is -1 and geomid -1 on a miss.
+        Returns (dist (n,), geomid (n,), normal (n, 3), face (n,)) views; dist is -1 and geomid -1
+        on a miss; face is the part's triangle where Embree cast the part (else -1).
         """
         n = len(directions)
         if n > len(self._dist):
             self._geomid = np.empty(n, dtype=np.int32)
             self._dist = np.empty(n)
             self._normal = np.empty((n, 3))
-        geomid, dist, normal = self._geomid[:n], self._dist[:n], self._normal[:n]
+            self._face = np.full(n, -1, dtype=np.int64)
+        geomid, dist, normal, face = self._geomid[:n], self._dist[:n], self._normal[:n], self._face[:n]
         self.rays_cast += n
         m, d = self.cell.model, self.cell.data
         mujoco.mj_multiRay(
@@ -113,15 +118,17 @@ class RayCaster:
             n,
             mujoco.mjMAXVAL,
         )
+        face[:] = -1
         if self.part_mesh is not None:
-            part_dist, _, part_normal = self.part_mesh.cast(origin, directions)
+            part_dist, part_face, part_normal = self.part_mesh.cast(origin, directions)
             nearer = part_dist < np.where(dist < 0, np.inf, dist)
-            dist[nearer], geomid[nearer], normal[nearer] = (
+            dist[nearer], geomid[nearer], normal[nearer], face[nearer] = (
                 part_dist[nearer],
                 self.part_geom,
                 part_normal[nearer],
+                part_face[nearer],
             )
-        return dist, geomid, normal
+        return dist, geomid, normal, face
 
     def scan(self, frame_index: int) -> ScanFrame:
         """Scan at the cell's current kinematics (call ``cell.set_joints`` first)."""
@@ -130,7 +137,7 @@ class RayCaster:
         rot = data.site_xmat[self.scanner_site].reshape(3, 3)
         origin = data.site_xpos[self.scanner_site].copy()
         directions = self.fan @ rot.T
-        dist, geomid, normal = (a.copy() for a in self.cast(origin, directions))
+        dist, geomid, normal, face = (a.copy() for a in self.cast(origin, directions))
         depth = dist * self.fan[:, 2]  # along the scanner axis
         cos_incidence = -np.einsum("ij,ij->i", directions, normal)
         near, far = spec.depth_of_field
@@ -174,6 +181,7 @@ class RayCaster:
             normals=normal[accepted],
             incidence=incidence,
             standoff_error=depth[accepted] - spec.standoff,
+            faces=face[accepted],
             rejected=np.bincount(reason[~accepted], minlength=len(RejectReason)),
             hits=hits,
         )
@@ -213,7 +221,7 @@ class RayCaster:
         offset = points - camera
         distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
         directions = offset / distance[:, None]
-        dist, _, _ = self.cast(camera, directions)
+        dist = self.cast(camera, directions)[0]
         tolerance = 1e-6 + 1e-6 * distance
         unobstructed = (dist < 0) | (dist >= distance - tolerance)
         front = np.einsum("ij,ij->i", normals, directions) < 0

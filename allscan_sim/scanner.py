@@ -141,6 +141,8 @@ class LaserLineScanner:
         return np.array(self.camera_positions, dtype=float)
 
     # -- the error model at a point --------------------------------------------------------
+    # The one place a point's predicted error comes from: the scan draws its noise from it
+    # (raycast) and the quality limits judge points by it (quality).
     def depth_offset(self, depth) -> np.ndarray:
         """u: depth (m, along the scanner axis) minus the stand-off, in half depths of field on
         that side of the stand-off (-1 at the near end, 0 at the stand-off, 1 at the far end)."""

@@ -18,9 +18,11 @@ import numpy as np
 
 from . import config, limits, paths, transforms
 from .checks import Checks
+from .coverage import CoverageRule, Samples
 from .errormodel import ErrorModel, PoseError
 from .errors import ScenarioError, SpecError
 from .job import ScanJob
+from .quality import QualityLimits
 from .robot import Robot, RobotOverrides, load_robot
 from .scanner import LaserLineScanner, ScannerSpecification
 from .surfaces import MeshSurface, Sphere, Surface, TargetCells
@@ -53,12 +55,17 @@ SPEC_KEYS: dict[object, dict[str, str]] = {
         "jitter": "scanner.tracker_jitter_mm",
         "correlation": "scanner.pose_correlation_mm",
     },
-    Sphere: {"radius": "component.radius_mm", "cell_size": "target.cell_mm"},
+    Sphere: {
+        "radius": "component.radius_mm",
+        "cell_size": "target.cell_mm",
+        "sample_spacing": "target.max_gap_mm",
+    },
     MeshSurface: {
         "path": "component.path",
         "crease_angle": "component.crease_angle_deg",
         "target": "target",
         "cell_size": "target.cell_mm",
+        "sample_spacing": "target.max_gap_mm",
     },
     Robot: {
         "preset": "robot.preset",
@@ -71,6 +78,12 @@ SPEC_KEYS: dict[object, dict[str, str]] = {
         "jerk": "robot.jerk_deg_s3",
         "interference": "robot.interference_deg",
     },
+    QualityLimits: {
+        "max_sigma": "target.max_sigma_mm",
+        "max_incidence": "target.max_incidence_deg",
+        "max_depth_offset": "target.max_depth_offset",
+    },
+    CoverageRule: {"max_gap": "target.max_gap_mm", "min_hole_area": "target.min_hole_mm2"},
 }
 
 
@@ -117,8 +130,10 @@ class Scenario:
             base, name = path.parent, path.stem
         scenario = cls(config.parse(text, source=str(path or "default scenario")), base, name, path)
         scenario = scenario if seed is None else scenario.with_seed(seed, key="--seed")
-        scenario.scanner()  # the scanner spec's own rules
-        scenario.robot()  # and the robot's
+        scenario.scanner()  # the domain objects' own rules
+        scenario.robot()
+        scenario.quality()
+        scenario.coverage()
         return scenario
 
     def with_seed(self, seed: int, *, key: str = "scanner.seed") -> Scenario:
@@ -147,7 +162,10 @@ class Scenario:
             node[leaf] = value
         scenario = Scenario(config.validate(data), self.base_dir, self.name, self.source)
         scenario.scanner()
+        scenario.scanner()
         scenario.robot()
+        scenario.quality()
+        scenario.coverage()
         return scenario
 
     def inputs(self) -> list[Path]:
@@ -302,7 +320,33 @@ class Scenario:
         return robot
 
     def checks(self) -> Checks:
-        return Checks(**self.data["checks"])
+        c = self.data["checks"]
+        return Checks(
+            **{k: v for k, v in c.items() if k != "max_hole_mm2"}, max_hole_area=c["max_hole_mm2"] * 1e-6
+        )
+
+    def quality(self) -> QualityLimits:
+        t = self.data["target"]
+        return _built(
+            QualityLimits,
+            lambda: QualityLimits(
+                max_sigma=t["max_sigma_mm"] * MM,
+                max_incidence=t["max_incidence_deg"] * DEG,
+                max_depth_offset=t["max_depth_offset"],
+            ),
+        )
+
+    def coverage(self) -> CoverageRule:
+        t = self.data["target"]
+        return _built(
+            CoverageRule,
+            lambda: CoverageRule(max_gap=t["max_gap_mm"] * MM, min_hole_area=t["min_hole_mm2"] * 1e-6),
+        )
+
+    def samples(self, surface: Surface, target: TargetCells, rule: CoverageRule) -> Samples:
+        """The coverage samples of ``target`` on ``surface`` (this scenario's part)."""
+        kind = Sphere if self.part_type == "sphere" else MeshSurface
+        return _built(kind, lambda: Samples.of(target, rule.sample_spacing))
 
     @property
     def scanner_model(self) -> str:
@@ -391,6 +435,8 @@ class Scenario:
         """The scan job of this scenario (reads the part's file and makes its target cells)."""
         surface, scanner = self.surface(), self.scanner()
         target = self.target(surface)
+        quality, coverage = self.quality(), self.coverage()
+        samples = self.samples(surface, target, coverage)
         p = self.data["path"]
         return ScanJob(
             name=self.name,
@@ -403,7 +449,10 @@ class Scenario:
             speed=p["speed_mm_s"] * MM,
             max_tilt=p["max_tilt_deg"] * DEG,
             waypoint_spacing=p["waypoint_spacing_mm"] * MM,
-            min_points_per_cell=self.data["target"]["min_points_per_cell"],
+            quality=quality,
+            coverage=coverage,
+            samples=samples,
+            tolerance=self.data["target"]["tolerance_mm"] * MM,
             checks=self.checks(),
             document={"name": self.name, **self.data},
         )

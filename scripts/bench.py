@@ -3,6 +3,7 @@
     python scripts/bench.py --out BENCHMARKS.md     # full sizes (about 15 minutes on 2 cores)
     python scripts/bench.py --quick                 # tiny sizes: the smoke test that keeps it alive
     python scripts/bench.py --only rays             # one section
+    python scripts/bench.py --only evaluation       # quality, deviation, coverage of 10 M points
 
 Peers: py-opw-kinematics and ikpy (the test extra), trimesh + embreex (a dependency), Open3D
 (the bench extra, `pip install -e ".[bench]"`; needs Debian's libusb-1.0-0). A peer that is not
@@ -63,6 +64,14 @@ Measured with cProfile / line_profiler on the default scenario (numbers from thi
   metrics (normal equations of the sphere fit accumulate chunk by chunk), the recording and the
   PLY (a header in front of the same bytes); peak memory then grows with the target cells, not
   with the points (see Scaling).
+- **Strided record views are slow to compute on:** the cloud's records are 57 bytes wide, so
+  `xyz(chunk)` is a strided view; the deviation's einsums on it ran at half speed; one
+  contiguous copy per chunk made the mesh deviation 2x faster (10 M points: 8.8 s to 2.7 s with
+  the plane distances precomputed as offsets). Threads over the chunks were slower on 2 cores.
+- **Coverage marking asks only what can change:** a block of 32 k qualified points builds one
+  k-d tree, and only the unsampled samples in the voxels (2 gaps wide) around the block's
+  points query it, and only the points near those samples go into the tree; 10 M points mark
+  330 k samples in 2.5 s.
 - **Subdividing a sliver mesh explodes:** the hub's 2 560 faces became 369 k at edges ≤ cell/3;
   cell/2 halves the target set-up (1.7 s → 0.8 s) at the same cell quality.
 """
@@ -781,6 +790,102 @@ def bench_motion(_: int, repeat: int) -> str:
     )
 
 
+def _evaluation_stages(run, repeat: int) -> dict[str, float]:
+    """Best-of-``repeat`` seconds of each stage of the evaluation of ``run``'s cloud."""
+    from allscan_sim import deviation
+    from allscan_sim.cloud import open_cloud
+    from allscan_sim.coverage import Sampler, find_holes
+    from allscan_sim.metrics import locate_cloud
+
+    job = run.job
+    writable = open_cloud(run.cloud_path, writable=True)
+    stages = {
+        "quality (sigma, limits)": lambda: job.quality.annotate(writable, job.scanner),
+        "deviation (signed distance)": lambda: deviation.annotate(
+            writable, job.surface, tolerance=job.tolerance
+        ),
+        "target cells of the points": lambda: locate_cloud(job.target, run.cloud),
+        "coverage (samples within the gap)": lambda: Sampler(job.samples, job.coverage.max_gap).mark_cloud(
+            run.cloud
+        ),
+        "holes": lambda: find_holes(job.samples, run.sampled),
+    }
+    return {name: best_time(f, repeat) for name, f in stages.items()}
+
+
+def _unhinted_deviation(run, repeat: int) -> tuple[int, float]:
+    """(points, seconds) of the deviation of up to 1 M of ``run``'s points without the hit triangles."""
+    from allscan_sim.cloud import xyz
+
+    sample = xyz(run.cloud[: min(len(run.cloud), 1_000_000)]).copy()
+    return len(sample), best_time(lambda: run.job.surface.signed_distance(sample), repeat)
+
+
+def bench_evaluation(millions: int, repeat: int) -> str:
+    """The evaluation of a scan of about ``millions`` M points (the sphere and the hub): quality,
+    deviation, coverage and holes, stage by stage (best of ``repeat``), and the deviation of a
+    mesh part without the scanner's triangle hints (every point through the BVH)."""
+    from allscan_sim import pipeline
+    from allscan_sim.scenario import Scenario
+
+    scale = max(millions, 0.05)
+    cases = [
+        (
+            "sphere",
+            None,
+            {"scanner.points_per_line": max(10, round(180 * scale)), "scanner.frame_rate_hz": 60.0},
+        ),
+        (
+            "hub (2 560 faces)",
+            REPO / "scenarios" / "mesh_hub.toml",
+            {"scanner.points_per_line": max(10, round(140 * scale)), "scanner.frame_rate_hz": 180.0},
+        ),
+    ]
+    rows, notes = [], []
+    for label, path, values in cases[: 2 if millions else 1]:  # the smoke test: the sphere, few samples
+        if not millions:
+            values = {**values, "target.max_gap_mm": 15.0}
+        scenario = Scenario.load(path).with_values(values)
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            run = pipeline.run(scenario.build(), workdir=Path(tmp))
+            simulated = time.perf_counter() - t0
+            times = _evaluation_stages(run, repeat)
+            rows.append((label, len(run.cloud), len(run.job.samples), times, run.metrics_seconds, simulated))
+            if path is not None:  # a mesh: the same points without the hit triangles
+                count, seconds = _unhinted_deviation(run, repeat)
+                notes.append(
+                    f"Without the scanner's triangle hints (every point through fcpw's BVH, then the exact "
+                    f"distance): {seconds / count * 1e6:.2f} s per million points of the hub "
+                    f"({count:,} points in {seconds:.2f} s)."
+                )
+    head = ["stage", *(f"{r[0]}: {r[1]:,} points, {r[2]:,} samples" for r in rows)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for stage in rows[0][3]:
+        lines.append(f"| {stage} | " + " | ".join(f"{r[3][stage]:.2f} s" for r in rows) + " |")
+    lines.append(
+        "| whole evaluation in the run (incl. density, sphere fit, metrics) | "
+        + " | ".join(f"{r[4]:.2f} s" for r in rows)
+        + " |"
+    )
+    lines.append("| the run (scan and evaluation) | " + " | ".join(f"{r[5]:.1f} s" for r in rows) + " |")
+    today = datetime.date.today().isoformat()
+    return "\n".join(
+        [
+            f"## Evaluation of a scan of about {scale:g} M points: quality, deviation, coverage, holes "
+            f"(best of {repeat}; `python scripts/bench.py --only evaluation` on {today}, {machine()})",
+            "",
+            *lines,
+            "",
+            *notes,
+            "",
+            "Target: the deviation of 10 M points in a few seconds (analytic on the sphere; on a mesh the "
+            "hit triangle's plane, certified, for nearly every point, fcpw's BVH for the rest).",
+            "",
+        ]
+    )
+
+
 SECTIONS: dict[str, Callable[[int, int], str]] = {
     "startup": bench_startup,
     "kinematics": bench_kinematics,
@@ -791,6 +896,7 @@ SECTIONS: dict[str, Callable[[int, int], str]] = {
     "env": bench_env,
     "presets": bench_presets,
     "motion": bench_motion,
+    "evaluation": bench_evaluation,
 }
 FULL_SIZES = {
     "startup": 0,
@@ -802,6 +908,7 @@ FULL_SIZES = {
     "env": 300,
     "presets": 1,
     "motion": 0,
+    "evaluation": 10,
 }
 QUICK_SIZES = {
     "startup": 0,
@@ -813,6 +920,7 @@ QUICK_SIZES = {
     "env": 5,
     "presets": 0,
     "motion": 0,
+    "evaluation": 0,
 }
 
 

@@ -33,7 +33,7 @@ from allscan_sim.scenario import Scenario
 REPO = Path(__file__).resolve().parent.parent
 START, END = "<!-- studies:start -->", "<!-- studies:end -->"
 QUICK_BASE = {"scanner.frame_rate_hz": 5.0, "scanner.points_per_line": 20, "path.beta_max_deg": 20.0,
-              "target.beta_max_deg": 20.0, "target.min_points_per_cell": 1}  # fmt: skip
+              "target.beta_max_deg": 20.0, "target.max_gap_mm": 10.0}  # fmt: skip
 
 
 def kind(quick: bool) -> str:

@@ -15,7 +15,7 @@ import pytest
 import trimesh
 from helpers import MESH_PART, QUICK_SPHERE, assert_refused, box_mesh, cli_in_process
 
-from allscan_sim import config, metrics, outputs, paths, pipeline, report
+from allscan_sim import config, outputs, paths, pipeline, report
 from allscan_sim.cloud import xyz
 from allscan_sim.scenario import Scenario
 from allscan_sim.surfaces import MAX_SMALL_FACES, MeshSurface, Sphere
@@ -278,7 +278,7 @@ points_per_line = 40
 [target]
 beta_max_deg = 60.0
 cell_mm = 40.0
-min_points_per_cell = 3
+max_gap_mm = 10.0
 """
 
 
@@ -318,12 +318,9 @@ def test_collision_metrics_count_frames_and_contacts_apart(sphere_run):
     hit = np.isin(simulated, [s1, s2, link])
     scans = dataclasses.replace(run.scans, collision=hit, collisions=contacts)
     outcome = run.outcome.with_collisions(tr.waypoint[[s1, s2]])
-    m = metrics.compute(
-        target=run.job.target, cloud=run.cloud, point_cells=run.point_cells, waypoints=run.waypoints,
-        outcome=outcome, trajectory=tr, scans=scans, surface=run.job.surface,
-        min_points_per_cell=run.job.min_points_per_cell, speed=run.job.speed, robot=run.job.robot,
-        wall_time=run.metrics.wall_time_s,
-    )  # fmt: skip
+    m = pipeline.evaluate(
+        run.job, run.workcell, run.waypoints, outcome, tr, scans, run.cloud_path, wall=run.metrics.wall_time_s
+    ).metrics
     c = m.collisions
     assert (c.frames, c.scan_frames, c.link_frames) == (3, 2, 1)
     pairs = {p.bodies: p for p in c.pairs}
@@ -375,13 +372,10 @@ def test_the_summary_agrees_with_metrics_json_in_a_scene_with_collisions(sphere_
         (link, "link2", "link4", 0.004),
     ]
     scans = dataclasses.replace(run.scans, collision=np.isin(simulated, [s1, s2, link]), collisions=contacts)
-    m = metrics.compute(
-        target=run.job.target, cloud=run.cloud, point_cells=run.point_cells, waypoints=run.waypoints,
-        outcome=run.outcome.with_collisions(tr.waypoint[[s1, s2]]), trajectory=tr, scans=scans,
-        surface=run.job.surface, min_points_per_cell=run.job.min_points_per_cell, speed=run.job.speed,
-        robot=run.job.robot, wall_time=run.metrics.wall_time_s,
-    )  # fmt: skip
-    collided = dataclasses.replace(run, scans=scans, metrics=m, checks=run.job.checks.evaluate(m))
+    outcome = run.outcome.with_collisions(tr.waypoint[[s1, s2]])
+    collided = pipeline.evaluate(
+        run.job, run.workcell, run.waypoints, outcome, tr, scans, run.cloud_path, wall=run.metrics.wall_time_s
+    )
     out = tmp_path / "out"
     out.mkdir()
     text = report.summary(collided, outputs.write_run(collided, out, staging=tmp_path))

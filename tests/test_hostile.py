@@ -26,7 +26,15 @@ from allscan_sim import config, outputs, scanning, viewer
 from allscan_sim.env.environment import MAX_PASS_LENGTH_LIMIT, EnvArgumentError, ScanEnv
 from allscan_sim.scenario import Scenario
 
-OUTPUTS = {"cloud.ply", "joints.csv", "metrics.json", "waypoints.csv"}  # with --no-rrd
+OUTPUTS = {
+    "cloud.ply",
+    "joints.csv",
+    "metrics.json",
+    "waypoints.csv",
+    "cells.csv",
+    "coverage.png",
+    "report.md",
+}  # --no-rrd
 # A scan of about 25 s (400 points per line at 600 Hz): long enough to be interrupted mid-scan.
 LONG = QUICK_SPHERE.replace("points_per_line = 30", "points_per_line = 400\nframe_rate_hz = 600.0")
 
@@ -144,12 +152,10 @@ def test_a_failed_move_into_place_says_which_files_were_written(quick, tmp_path,
     assert written, lines[0]
     moved = set(written.group(1).split(", "))
     left = {name.strip() for name in written.group(2).split(",")}
-    assert moved == {"cloud.ply", "joints.csv"} and left == {"waypoints.csv", "metrics.json"}
+    assert moved == {"cloud.ply", "joints.csv"} and left == OUTPUTS - moved
     after = snapshot(out)
     assert after["cloud.ply"] != before["cloud.ply"]  # the new noise seed's cloud
-    assert (
-        after["waypoints.csv"] == before["waypoints.csv"] and after["metrics.json"] == before["metrics.json"]
-    )
+    assert all(after[name] == before[name] for name in left)
     assert not hidden(out)
 
 

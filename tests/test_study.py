@@ -28,7 +28,7 @@ points_per_line = 20
 beta_max_deg = 20.0
 [scenario.target]
 beta_max_deg = 20.0
-min_points_per_cell = 1
+max_gap_mm = 10.0
 """
 GRID = (
     FAST
@@ -491,7 +491,7 @@ def test_optimiser_ranges_are_checked_at_their_extremes(tmp_path, capsys):
 WORKSPACE_FAST = [
     "--set", "scanner.frame_rate_hz=5", "--set", "scanner.points_per_line=20",
     "--set", "path.beta_max_deg=20", "--set", "target.beta_max_deg=20",
-    "--set", "target.min_points_per_cell=1",
+    "--set", "target.max_gap_mm=10",
 ]  # fmt: skip
 
 
