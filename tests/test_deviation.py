@@ -19,7 +19,7 @@ from allscan_sim.quality import Exclusion, QualityLimits
 from allscan_sim.scanner import LaserLineScanner
 from allscan_sim.scenario import Scenario
 
-STATS = ("mean_mm", "sigma_mm", "rms_mm", "p5_mm", "p95_mm", "min_mm", "max_mm")
+STATS = ("mean_mm", "sigma_mm", "rms_mm", "p5_mm", "p95_mm")  # mm
 
 
 def hub_mesh() -> trimesh.Trimesh:
@@ -53,42 +53,65 @@ def test_mesh_distances_equal_the_nearest_triangle_by_brute_force():
     assert np.abs(distance.signed_distance(surface, face)).max() < 1e-12
 
 
+NO_ERRORS = {
+    "scanner.noise_mm": 0.0,
+    "scanner.noise_floor_mm": 0.0,
+    "scanner.tracker_error_mm": 0.0,
+    "scanner.tracker_jitter_mm": 0.0,
+}
+# The coarse preset: range noise of one sigma (25 um along the normal) at every incidence and
+# depth, no pose error; 400 points a line give a million points on the default rings.
+COARSE_MILLION = {"scanner.model": "coarse", "scanner.points_per_line": 400}
+
+
 def noise_free(name: str) -> pipeline.Run:
-    scenario = Scenario.load(SCENARIOS / f"{name}.toml").with_values({"scanner.noise_mm": 0.0})
+    scenario = Scenario.load(SCENARIOS / f"{name}.toml").with_values(NO_ERRORS)
     return pipeline.run(scenario.build())
 
 
 @pytest.mark.parametrize("name", ["default", "mesh_hub"])
 def test_deviation_of_a_noise_free_scan_is_zero(name):
+    """Without range noise and pose error every point is a true hit: its deviation is zero to
+    1e-9 m. Exception, on a mesh: Embree picks the hit triangle in single precision, and a ray
+    within nanometres of an edge may be given the neighbour; the hit, refined on that triangle's
+    plane, then lies just past its edge, off the surface by up to 1e-7 m (3 of 457,346 points of
+    the hub, 19 nm at most)."""
     run = noise_free(name)
     d = run.metrics.deviation
     assert d.points == run.metrics.points > 100_000
+    deviation = np.abs(np.asarray(run.cloud["deviation_mm"]))  # mm
+    exact = deviation <= 1e-6  # 1e-9 m
+    assert exact.all() if name == "default" else np.mean(~exact) < 1e-4
+    assert deviation.max() <= 1e-4  # 1e-7 m
     for key in STATS:
-        assert abs(getattr(d, key)) <= 1e-6, (key, getattr(d, key))  # mm: 1e-9 m
+        assert abs(getattr(d, key)) <= 1e-6, (key, getattr(d, key))
     assert d.within_tolerance == 1.0
-    assert np.abs(np.asarray(run.cloud["deviation_mm"])).max() <= 1e-6
 
 
 def test_deviation_with_noise_matches_the_error_models_sigma_on_a_million_points():
-    scenario = Scenario.load().with_values({"scanner.points_per_line": 400})
+    scenario = Scenario.load().with_values(COARSE_MILLION)
     run = pipeline.run(scenario.build())
     d = run.metrics.deviation
     assert d.points >= 1_000_000
-    assert d.predicted_sigma_rms_mm == pytest.approx(run.job.scanner.noise * 1e3)
+    # The error model's sigma along the normal grows as 1 / cos(incidence) (errormodel.ErrorModel).
+    sigma = np.asarray(run.cloud["sigma_mm"], dtype=float)
+    expected = 0.025 / np.cos(np.radians(np.asarray(run.cloud["incidence_deg"], dtype=float)))
+    np.testing.assert_allclose(sigma, expected, rtol=1e-5)
+    assert d.predicted_sigma_rms_mm == pytest.approx(np.sqrt(np.mean(sigma**2)), rel=1e-6)
     assert d.sigma_mm == pytest.approx(d.predicted_sigma_rms_mm, rel=0.05)
     assert abs(d.mean_mm) < 5 * d.sigma_mm / np.sqrt(d.points)
     assert d.rms_mm == pytest.approx(d.sigma_mm, rel=1e-3)
     assert d.p5_mm == pytest.approx(-1.645 * d.sigma_mm, rel=0.05)  # a normal distribution's
     assert d.p95_mm == pytest.approx(1.645 * d.sigma_mm, rel=0.05)
-    assert d.max_mm <= 4 * d.predicted_sigma_rms_mm + 1e-6  # truncated at 4 sigma
+    assert np.all(np.abs(np.asarray(run.cloud["deviation_mm"])) <= 4 * sigma + 1e-6)  # truncated at 4 sigma
 
 
 class GrowingSigma(LaserLineScanner):
-    """An error model whose sigma along the normal grows as 1 / cos(incidence): the seam a
-    richer model (presets, depth-dependent sigma) replaces."""
+    """An error model whose sigma along the normal grows as 1 / cos²(incidence) (the coarse
+    preset's grows as 1 / cos): the seam another error model replaces."""
 
     def sigma(self, incidence, depth):
-        return self.noise / np.cos(np.asarray(incidence, float)) + 0.0 * np.asarray(depth, float)
+        return self.errors.noise / np.cos(np.asarray(incidence, float)) ** 2 + 0.0 * np.asarray(depth, float)
 
 
 def growing(scanner: LaserLineScanner) -> GrowingSigma:
@@ -96,7 +119,7 @@ def growing(scanner: LaserLineScanner) -> GrowingSigma:
 
 
 def test_the_error_models_sigma_drives_the_noise_the_prediction_and_the_quality_limits():
-    scenario = Scenario.load().with_values({"scanner.points_per_line": 400, "target.max_sigma_mm": 0.028})
+    scenario = Scenario.load().with_values({**COARSE_MILLION, "target.max_sigma_mm": 0.028})
     job = scenario.build()
     job = dataclasses.replace(job, scanner=growing(job.scanner))
     run = pipeline.run(job)
@@ -104,27 +127,27 @@ def test_the_error_models_sigma_drives_the_noise_the_prediction_and_the_quality_
     assert d.points >= 1_000_000
     assert d.predicted_sigma_rms_mm > 0.026  # above the noise: it grows with incidence
     assert d.sigma_mm == pytest.approx(d.predicted_sigma_rms_mm, rel=0.05)
-    # sigma > 0.028 mm where 1 / cos(incidence) > 1.12: incidence above 26.8 degrees.
+    # sigma > 0.028 mm where 1 / cos²(incidence) > 1.12: incidence above 19.1 degrees.
     cloud = run.cloud
     incidence = np.asarray(cloud["incidence_deg"], dtype=float)
-    limit = np.degrees(np.arccos(0.025 / 0.028))
+    limit = np.degrees(np.arccos(np.sqrt(0.025 / 0.028)))
     by_sigma = np.asarray(cloud["quality"]) == Exclusion.SIGMA
     assert q.excluded["sigma"] == int(by_sigma.sum()) > 0
     assert np.all(incidence[by_sigma] > limit - 1e-3) and np.all(incidence[~by_sigma] <= limit + 1e-3)
     np.testing.assert_allclose(
-        np.asarray(cloud["sigma_mm"]), 0.025 / np.cos(np.radians(incidence)), rtol=1e-5
+        np.asarray(cloud["sigma_mm"]), 0.025 / np.cos(np.radians(incidence)) ** 2, rtol=1e-5
     )
 
 
 def test_quality_limits_exclude_by_the_first_limit_failed():
-    scanner = Scenario.load().scanner()
+    scanner = Scenario.load().with_values({"scanner.model": "coarse"}).scanner()
     limits = QualityLimits(max_sigma=1e-4, max_incidence=np.radians(40), max_depth_offset=0.5)
     # standoff error: 0, 0, 100 mm (0.8 of the far half of 125 mm), incidences 10, 45, 10 degrees.
     points = np.zeros((3, 3))
     cloud = records(points, points, np.radians([10.0, 45.0, 10.0]), np.array([0.0, 0.0, 0.1]), 0)
     sigma, code = limits.classify(cloud, scanner)
     assert list(code) == [Exclusion.QUALIFIED, Exclusion.INCIDENCE, Exclusion.DEPTH_OF_FIELD]
-    np.testing.assert_allclose(sigma, scanner.noise)
+    np.testing.assert_allclose(sigma, scanner.errors.noise / np.cos(np.radians([10.0, 45.0, 10.0])))
     strict = dataclasses.replace(limits, max_sigma=1e-5)
     assert list(strict.classify(cloud, scanner)[1]) == [Exclusion.SIGMA] * 3
 

@@ -216,7 +216,7 @@ def test_edge_dropouts_take_the_rays_next_to_a_silhouette():
     edged = RayCaster(cell, with_errors(spec, edge_dropout=1.0)).scan(0)
     origin = cell.data.site_xpos[caster.scanner_site]
     directions = caster.fan @ cell.data.site_xmat[caster.scanner_site].reshape(3, 3).T
-    _, geomid, _ = caster.cast(origin, directions)
+    _, geomid, _, _ = caster.cast(origin, directions)
     off = ~caster.is_part[geomid].reshape(spec.line_count, spec.points_per_line)
     near = np.zeros_like(off)
     for k in range(1, EDGE_RAYS + 1):

@@ -193,7 +193,10 @@ COST_CASES = [
             "component": SPHERE_5M,
             "path": ['strategy = "meridians"', "beta_max_deg = 180.0", "overlap = 0.9"],
             "scanner": ["stripe_length_mm = 10.0"],
-            "target": ["cell_mm = 100.0"],
+            "target": [
+                "cell_mm = 100.0",
+                "max_gap_mm = 20.0",
+            ],  # coarse coverage samples: the path is refused
         },
         r"path\.(waypoint_spacing_mm|overlap)",
     ),
@@ -203,13 +206,20 @@ COST_CASES = [
             "component": SPHERE_5M,
             "path": ["beta_max_deg = 180.0", "overlap = 0.9"],
             "scanner": ["stripe_length_mm = 10.0"],
-            "target": ["cell_mm = 100.0"],
+            "target": [
+                "cell_mm = 100.0",
+                "max_gap_mm = 20.0",
+            ],  # coarse coverage samples: the path is refused
         },
         r"path\.(waypoint_spacing_mm|overlap)",
     ),
     Case(
         "0.1 mm waypoints on a 5 m sphere to 180 deg",
-        {"component": SPHERE_5M, "path": ["beta_max_deg = 180.0", "waypoint_spacing_mm = 0.1"]},
+        {
+            "component": SPHERE_5M,
+            "path": ["beta_max_deg = 180.0", "waypoint_spacing_mm = 0.1"],
+            "target": ["max_gap_mm = 20.0"],
+        },
         r"path\.waypoint_spacing_mm",
     ),
     Case(
@@ -223,7 +233,10 @@ COST_CASES = [
             "component": SPHERE_5M,
             "path": ["speed_mm_s = 1.0", "beta_max_deg = 180.0"],
             "scanner": ["frame_rate_hz = 1000.0"],
-            "target": ["cell_mm = 100.0"],
+            "target": [
+                "cell_mm = 100.0",
+                "max_gap_mm = 20.0",
+            ],  # coarse coverage samples: the path is refused
         },
         r"path\.speed_mm_s",
     ),
