@@ -5,6 +5,7 @@
     allscan workspace [SCENARIO] --out DIR                    the work window: part placements
     allscan acceptance [PRESET|SCENARIO] [--out DIR]          virtual VDI/VDE 2634-3 acceptance test
     allscan view DIR|FILE.rrd [--web]                         open the recording in Rerun
+    allscan export RUN_DIR|SCENARIO [--fanuc] [--name N]     the robot program (.LS, joints CSV/JSON)
     allscan defaults                                          print every scenario key and default
 
 Exit codes: 0 all checks passed (a study: every point ran), 1 a check failed (a study: a point
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import datetime as dt
 import json
 import os
 import signal
@@ -28,6 +30,7 @@ from . import (
     acceptance,
     config,
     engine,
+    export,
     junit,
     outputs,
     pipeline,
@@ -179,6 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
         "so that other machines can open it)",
     )
     sub.add_parser("defaults", help="print every scenario key with its default, and the scanner presets")
+    _export_parser(sub)
     sweep_cmd = sub.add_parser(
         "sweep",
         help="run a study: a base scenario with parameters varied (grid, random, LHS, Optuna)",
@@ -250,6 +254,124 @@ def build_parser() -> argparse.ArgumentParser:
     test.add_argument("--seed", type=int, help="override scanner.seed (the errors' seed)")
     test.add_argument("--quiet", action="store_true", help="no progress and no table")
     return parser
+
+
+EXPORT_EPILOG = """\
+files (in --out DIR; default: the run folder), written atomically:
+  NAME.LS       FANUC ASCII program: joint P[] (controller convention, J3 coupled, deg), J moves
+                between passes, L moves along them, the laser on a digital output; a long one is
+                a main NAME.LS CALLing NAME_01.LS, NAME_02.LS ... (--max-lines)
+  NAME.csv      one row per frame: time_s, j1_deg .. j6_deg (controller convention), laser
+  NAME.json     the frames and the program's points
+without --fanuc, --csv or --json all three are written
+
+exit codes: 0 written, 2 invalid input (nothing written), 74 input/output error
+"""
+
+
+def _export_parser(sub) -> None:
+    cmd = sub.add_parser(
+        "export",
+        help="the robot program of a run (FANUC .LS) and its joints (CSV, JSON)",
+        description="Write the motion of a run (an `allscan run --out` folder: its metrics.json and "
+        "joints.csv) or of a SCENARIO file (planned here, not scanned) as a robot program.",
+        epilog=EXPORT_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    cmd.add_argument(
+        "source", type=Path, metavar="RUN_DIR|SCENARIO", help="a run's --out folder or a scenario .toml"
+    )
+    cmd.add_argument("--fanuc", action="store_true", help="write the FANUC ASCII program NAME.LS")
+    cmd.add_argument("--csv", action="store_true", help="write the joints NAME.csv")
+    cmd.add_argument("--json", action="store_true", help="write the joints and program points NAME.json")
+    cmd.add_argument("--name", metavar="NAME", help="program name (default: the scenario's name in capitals)")
+    cmd.add_argument(
+        "--out", type=Path, metavar="DIR", help="output folder (default: RUN_DIR; needed for a SCENARIO)"
+    )
+    cmd.add_argument(
+        "--controller",
+        default=export.DEFAULT_CONTROLLER,
+        metavar="NAME|FILE.toml",
+        help=f"controller generation: {', '.join(export.controller_presets())} or a controller file "
+        f"(default {export.DEFAULT_CONTROLLER})",
+    )
+    for flag, key, kind, text in (
+        ("--uframe", "uframe", int, "UFRAME_NUM of the program"),
+        ("--utool", "utool", int, "UTOOL_NUM of the program (the scanner's beam point)"),
+        ("--laser-output", "laser_output", int, "DO[n] that switches the laser"),
+        ("--cnt", "cnt", int, "CNT of the L moves along a pass (FINE at its end)"),
+        ("--joint-speed", "joint_speed_percent", float, "speed of the J moves, % of the axis speeds"),
+        ("--max-lines", "max_lines", int, "instructions per program before splitting into sub-programs"),
+        (
+            "--link-tolerance-deg",
+            "link_tolerance_deg",
+            float,
+            "J moves stay this close to the simulated links",
+        ),
+    ):
+        cmd.add_argument(flag, dest=key, type=kind, help=f"{text} (default: the controller file's)")
+
+
+def _export(args) -> int:
+    source = Path(args.source)
+    if source.is_dir():
+        metrics = source / outputs.METRICS
+        try:
+            document = json.loads(metrics.read_text())["scenario"]
+        except FileNotFoundError:
+            raise AllscanError(f"{metrics}: not found (is {source} an `allscan run --out` folder?)") from None
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise AllscanError(f"{metrics}: cannot read the run's scenario: {exc}") from exc
+        scenario = Scenario.from_run(document, base_dir=Path.cwd())
+        robot, scanner = scenario.robot(), scenario.scanner()
+        q, t, scanning = export.read_joints_csv(source / outputs.JOINTS)
+        motion = export.Motion(
+            q, t, scanning, robot.start, scenario.key("path.speed_mm_s") * 1e-3, 1.0 / scanner.frame_rate
+        )
+        out = Path(args.out) if args.out is not None else source
+    elif source.suffix == ".toml":
+        if args.out is None:
+            raise AllscanError("--out: needed when exporting a scenario (where to write the program)")
+        scenario = Scenario.load(source)
+        job = scenario.build()
+        planned = pipeline.plan(job)
+        robot, scanner = job.robot, job.scanner
+        motion = export.Motion.of(planned.trajectory, robot, speed=job.speed, frame_rate=scanner.frame_rate)
+        out = Path(args.out)
+    else:
+        raise AllscanError(f"{source}: not a run folder or a scenario .toml file")
+    overrides = {k: getattr(args, k, None) for k in export.CONTROLLER_KEYS}
+    controller = export.load_controller(args.controller, overrides)
+    name = args.name or export.default_name(scenario.name)
+    formats = tuple(f for f in export.FORMATS if getattr(args, f)) or export.FORMATS
+    stamp = os.environ.get("SOURCE_DATE_EPOCH")
+    when = (
+        dt.datetime.fromtimestamp(int(stamp), dt.UTC)
+        if stamp and stamp.isdigit()
+        else dt.datetime.now(dt.UTC)
+    )
+    files = export.program_files(
+        motion, robot, controller, name=name, formats=formats, comment=scenario.name,
+        standoff=scanner.standoff, when=when,
+    )  # fmt: skip
+    taken = [f for f in files if f.lower() in {n.lower() for n in outputs.OUTPUT_NAMES}]
+    if taken:
+        raise AllscanError(f"--name: {name!r} would overwrite the run's {taken[0]}; choose another name")
+    outputs.check_output_dir(out)
+    out = outputs.prepare_output_dir(out)
+    with outputs.staging_dir(out) as staging:
+        written = outputs.write_outputs(out, {n: _text_writer(t) for n, t in files.items()}, staging=staging)
+    _print("wrote " + ", ".join(str(p) for p in written))
+    return EXIT_OK
+
+
+def _text_writer(text: str):
+    """A writer of ``text`` into the file it is given (for ``outputs.write_outputs``)."""
+
+    def write(path: Path) -> None:
+        path.write_text(text)
+
+    return write
 
 
 def _study_options(parser: argparse.ArgumentParser) -> None:
@@ -638,6 +760,8 @@ def main(argv: list[str] | None = None) -> int:
             return _workspace(args)
         if args.command == "acceptance":
             return _acceptance(args)
+        if args.command == "export":
+            return _export(args)
         return _run(args)
     except outputs.OutputError as exc:
         _error(f"allscan: error: {_described(exc)}")

@@ -80,6 +80,35 @@ def _preset_files() -> dict[str, Any]:
 
 
 PRESETS: tuple[str, ...] = tuple(sorted(_preset_files()))
+# strategy = "program": the robot drives an existing program (README: Evaluating a program).
+PROGRAM_KEYS = {
+    "program": Key(
+        "str", "", "strategy = program: a FANUC .LS file or a joints .csv, relative to the scenario file"
+    ),
+    "utool": Key(
+        "int",
+        1,
+        "strategy = program: the UTOOL number of the scanner's beam point (0 is the flange)",
+        low=1,
+        high=29,
+    ),
+    "uframe": Key(
+        "int",
+        0,
+        "strategy = program: a UFRAME number besides 0 (the world) given by uframe_*",
+        low=0,
+        high=61,
+    ),
+    "uframe_position_mm": Key(
+        "vec3", [0.0, 0.0, 0.0], "strategy = program: that user frame's origin in the controller's world"
+    ),
+    "uframe_wpr_deg": Key(
+        "vec3", [0.0, 0.0, 0.0], "strategy = program: that user frame's W, P, R in the controller's world"
+    ),
+    "laser_output": Key(
+        "int", 1, "strategy = program: the DO[n] that switches the laser", low=1, high=100_000
+    ),
+}
 SCHEMA: dict[str, dict[str, Key | dict]] = {
     "component": {
         "type": Key("str", DEFAULT_PART_TYPE, "part kind", choices=("sphere", "mesh")),
@@ -101,8 +130,8 @@ SCHEMA: dict[str, dict[str, Key | dict]] = {
         "strategy": Key(
             "str",
             "rings",
-            "rings | meridians | waypoints (sphere) or raster (any part)",
-            choices=(*SPHERE_STRATEGIES, "raster"),
+            "rings | meridians | waypoints (sphere), raster (any part) or program (drive path.program)",
+            choices=(*SPHERE_STRATEGIES, "raster", "program"),
         ),
         "beta_max_deg": Key(
             "float", 45.0, "rings/meridians: polar extent to cover", low=0, high=180, open_low=True
@@ -128,6 +157,7 @@ SCHEMA: dict[str, dict[str, Key | dict]] = {
             low=0,
             high=2000,
         ),
+        **PROGRAM_KEYS,
     },
     "robot": {
         "preset": Key(
@@ -732,6 +762,8 @@ def _cross_checks(s: dict) -> None:
         raise ScenarioError(f"path.strategy: {strategy!r} needs a sphere part; for a mesh use 'raster'")
     if ctype == "mesh" and not s["component"]["path"]:
         raise ScenarioError("component.path: required for component.type = 'mesh' (an STL, OBJ or PLY file)")
+    if strategy == "program" and not s["path"]["program"]:
+        raise ScenarioError("path.program: strategy = 'program' needs a program file (.LS or joints .csv)")
     if strategy == "waypoints" and not s["path"]["waypoints_deg"]:
         raise ScenarioError(
             "path.waypoints_deg: strategy = 'waypoints' needs a non-empty list of [alpha, beta]"

@@ -30,3 +30,12 @@ class UnreachablePose(AllscanError):
 
 class ModelError(AllscanError):
     """An MJCF model or part geometry cannot be loaded or composed."""
+
+
+class ProgramError(AllscanError):
+    """A robot program (a FANUC ``.LS`` file, a joints CSV) cannot be read or driven: ``path``,
+    ``line`` (1-based, of that file) and what is wrong; the message reads "path:line: message"."""
+
+    def __init__(self, path: str, line: int, message: str):
+        super().__init__(f"{path}:{line}: {message}")
+        self.path, self.line, self.message = path, line, message

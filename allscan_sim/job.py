@@ -10,6 +10,7 @@ from typing import Any
 from .checks import Checks
 from .coverage import CoverageRule, Samples
 from .paths import Waypoints
+from .program import Drive
 from .quality import QualityLimits
 from .robot import Robot
 from .scanner import LaserLineScanner
@@ -39,3 +40,4 @@ class ScanJob:
     tolerance: float  # m, deviation from the part: the share of points within +-tolerance
     checks: Checks
     document: Mapping[str, Any] = field(default_factory=dict, repr=False)
+    program: Drive | None = field(default=None, repr=False)  # strategy = "program": the motion to drive

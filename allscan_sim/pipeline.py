@@ -37,6 +37,7 @@ from .planning import (
     plan_waypoints,
     solve_frames,
 )
+from .program import waypoint_plan as waypoint_plan_of
 from .scanning import FrameScans, scan_trajectory
 from .workcell import Workcell
 
@@ -140,6 +141,19 @@ def plan(job: ScanJob, *, max_points: int = MAX_POINTS, cell: Workcell | None = 
     cell = cell or Workcell.build(job.surface, job.scanner, job.robot)
     setup = time.perf_counter() - start
     scanner, robot = job.scanner, job.robot
+    if job.program is not None:  # an existing program: its motion as it is
+        trajectory = job.program.trajectory
+        check_points(int(trajectory.scanning.sum()), scanner.rays_per_frame, max_points)
+        estimate = Estimate.of(int(trajectory.scanning.sum()), len(trajectory.q), scanner)
+        ik = time.perf_counter() - start - setup
+        return Plan(
+            job,
+            cell,
+            waypoint_plan_of(job.waypoints, job.surface),
+            trajectory,
+            estimate,
+            {"setup": setup, "ik": ik},
+        )
     waypoint_plan = plan_waypoints(
         job.waypoints, Orientations.search(job.max_tilt), standoff=scanner.standoff, robot=robot
     )

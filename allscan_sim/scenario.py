@@ -16,7 +16,7 @@ from typing import Any, TypeVar, cast
 
 import numpy as np
 
-from . import config, limits, paths, transforms
+from . import config, limits, paths, program, transforms
 from .checks import Checks
 from .coverage import CoverageRule, Samples
 from .errormodel import ErrorModel, PoseError
@@ -136,6 +136,13 @@ class Scenario:
         scenario.coverage()
         return scenario
 
+    @classmethod
+    def from_run(cls, document: dict, *, base_dir: Path) -> Scenario:
+        """The scenario a run was made with: the ``scenario`` of its metrics.json (its relative
+        paths resolved from ``base_dir``), validated again."""
+        data = {k: v for k, v in document.items() if k != "name"}
+        return cls(config.validate(data), Path(base_dir), str(document.get("name", "run")))
+
     def with_seed(self, seed: int, *, key: str = "scanner.seed") -> Scenario:
         """This scenario with scanner.seed = ``seed``, validated (``key`` names it in an error)."""
         data = copy.deepcopy(self.data)
@@ -173,6 +180,8 @@ class Scenario:
         files = [self.source] if self.source is not None else []
         if self.part_type == "mesh":
             files.append(self.base_dir / self.data["component"]["path"])
+        if self.data["path"]["strategy"] == "program":
+            files.append(self.base_dir / self.data["path"]["program"])
         return files
 
     def key(self, dotted: str) -> Any:
@@ -431,6 +440,26 @@ class Scenario:
             )
         return paths.sphere_waypoints(sphere, np.radians(np.array(p["waypoints_deg"])), waypoint_spacing=step)
 
+    def program(self, robot: Robot, scanner: LaserLineScanner) -> program.Drive:
+        """The motion of ``path.program`` (strategy = "program"), driven by ``robot``; a
+        ``ProgramError`` ("file:line: message") where the program asks the impossible."""
+        p = self.data["path"]
+        uframes = {0: program.controller_world(robot)}
+        if p["uframe"]:
+            uframes[p["uframe"]] = program.user_frame(robot, [*p["uframe_position_mm"], *p["uframe_wpr_deg"]])
+        cell = program.Cell(
+            utool=p["utool"], uframes=uframes, laser=p["laser_output"], standoff=scanner.standoff,
+            frame_rate=scanner.frame_rate,
+        )  # fmt: skip
+        loaded = program.load_program(self.base_dir / p["program"], robot=robot, cell=cell)
+        drive = program.drive(loaded, robot=robot, cell=cell)
+        with _keys(paths):
+            limits.check_count(
+                len(drive.trajectory.q), limits.MAX_FRAMES, "frames", "the program's frames",
+                "a shorter program, or a lower scanner.frame_rate_hz",
+            )  # fmt: skip
+        return drive
+
     def build(self) -> ScanJob:
         """The scan job of this scenario (reads the part's file and makes its target cells)."""
         surface, scanner = self.surface(), self.scanner()
@@ -438,13 +467,15 @@ class Scenario:
         quality, coverage = self.quality(), self.coverage()
         samples = self.samples(surface, target, coverage)
         p = self.data["path"]
+        robot = self.robot()
+        drive = self.program(robot, scanner) if p["strategy"] == "program" else None
         return ScanJob(
             name=self.name,
             surface=surface,
             target=target,
             scanner=scanner,
-            waypoints=self.waypoints(surface, scanner, target),
-            robot=self.robot(),
+            waypoints=drive.waypoints if drive else self.waypoints(surface, scanner, target),
+            robot=robot,
             clearance=p["clearance_mm"] * MM,
             speed=p["speed_mm_s"] * MM,
             max_tilt=p["max_tilt_deg"] * DEG,
@@ -455,6 +486,7 @@ class Scenario:
             tolerance=self.data["target"]["tolerance_mm"] * MM,
             checks=self.checks(),
             document={"name": self.name, **self.data},
+            program=drive,
         )
 
 

@@ -22,13 +22,13 @@ PACKAGE = Path(__file__).parents[1] / "allscan_sim"
 # Bottom to top. A module may import any module of a lower layer, none of its own or above.
 LAYERS: list[set[str]] = [
     {"errors"},
-    {"transforms", "kinematics", "config", "limits", "errormodel"},
+    {"transforms", "kinematics", "config", "limits", "errormodel", "fanuc_ls"},
     {"cloud", "scanner", "embree", "closest", "robot", "motion"},
     {"fitting", "robot_mjcf", "decompose", "quality"},
     {"surfaces"},
     {"paths", "workcell", "coverage", "deviation"},
     {"raycast", "planning"},
-    {"scanning", "estimate"},
+    {"scanning", "estimate", "program", "export"},
     {"metrics", "acceptance"},
     {"checks"},
     {"job"},
