@@ -5,8 +5,9 @@ The input is what the robot did (:class:`Motion`: every frame's joints, time and
 ``Trajectory`` or a run's ``joints.csv``). Every scanned frame becomes a ``P[]`` of an ``L`` move
 at the path speed (``CNTn``; ``FINE`` at the end of a pass), the laser switched by a digital
 output before and after each pass; a link between passes becomes ``J P[] xx% FINE`` moves
-through its stops (where the simulated link rests: retract, travel, approach) and through as
-many more of its frames as keep the joint-interpolated path within ``link_tolerance`` of it.
+to its stops (where the simulated link rests: retract, travel, approach) and ``J P[] xx% CNTn``
+through as many more of its frames as keep the joint-interpolated path within
+``link_tolerance`` of it.
 Positions are joint ``P[]`` in the controller's convention (a FANUC J3 coupled), in degrees.
 What differs between controller generations (the ``/ATTR`` fields, name lengths, program size)
 is a controller file ``models/controllers/<name>.toml``.
@@ -180,9 +181,10 @@ def read_joints_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 # -- the program's points ---------------------------------------------------------------------
 @dataclass(frozen=True)
 class Point:
-    """A point of the program: a frame's joints (6,) rad, reached by ``kind`` J (FINE) or L
-    (``fine`` at a pass end), in pass ``pass_index`` (-1: a link); ``laser_on``: the laser is
-    switched on here (a pass starts), ``laser_off``: off after it."""
+    """A point of the program: a frame's joints (6,) rad, reached by ``kind`` J or L, ``fine``
+    (stopping there: a J move to a stop of the link, an L move at a pass end), in pass
+    ``pass_index`` (-1: a link); ``laser_on``: the laser is switched on here (a pass starts),
+    ``laser_off``: off after it."""
 
     q: np.ndarray
     kind: str
@@ -230,10 +232,9 @@ def points(motion: Motion, robot: Robot, *, link_tolerance: float) -> list[Point
             path = np.vstack(
                 [robot.limits.controller(motion.start)[None] if previous < 0 else j[previous][None], j[link]]
             )
-            kept = set((_simplified(path, link_tolerance)[1:] - 1).tolist())
-            kept |= set(np.flatnonzero(stop[link]).tolist())
-            kept.add(len(link) - 1)
-            out += [Point(q[link[i]], "J", True, -1) for i in sorted(kept)]
+            stops = set(np.flatnonzero(stop[link]).tolist()) | {len(link) - 1}
+            kept = set((_simplified(path, link_tolerance)[1:] - 1).tolist()) | stops
+            out += [Point(q[link[i]], "J", i in stops, -1) for i in sorted(kept)]
         if a >= len(q):
             break
         out[-1] = dataclasses.replace(out[-1], laser_on=True, pass_index=k)
@@ -285,7 +286,8 @@ def fanuc_programs(
             units.append(unit)
             unit = []
         if point.kind == "J":
-            unit.append((fanuc_ls.Motion("J", 0, controller.joint_speed_percent, "%", None), point.q))
+            cnt = None if point.fine else controller.cnt
+            unit.append((fanuc_ls.Motion("J", 0, controller.joint_speed_percent, "%", cnt), point.q))
         else:
             cnt = None if point.fine else controller.cnt
             unit.append((fanuc_ls.Motion("L", 0, speed_mm_s, "mm/sec", cnt), point.q))

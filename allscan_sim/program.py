@@ -2,9 +2,10 @@
 for a robot, and the motion the robot makes running it (a ``planning.Trajectory`` the scan
 simulates like any planned path). SI inside (m, rad, s); the files' units at the boundary.
 
-- ``.LS``: ``J`` moves interpolate the joints, jerk-limited at ``xx%`` of the axis speed limits
-  (ruckig; a ``sec`` speed scales the limits to take about that long), and stop at their target
-  (a ``CNT`` of a ``J`` move is run as ``FINE``); ``L`` moves drive the tool's centre point on the
+- ``.LS``: ``J`` moves interpolate the joints at ``xx%`` of the axis speed limits (a ``sec`` speed
+  scales the limits to take about that long): a ``FINE`` one jerk-limited from rest to rest
+  (ruckig), consecutive ``CNT`` ones through their points without stopping (the corner is not
+  rounded; timed within the speed and acceleration limits); ``L`` moves drive the tool's centre point on the
   straight line (orientation by slerp) at the programmed speed (``mm/sec``, ``cm/min``, or
   ``sec`` for the move), slowed where a joint limit binds (``motion.time_path``), sampled at the
   scanner's frames (one per ``speed / frame_rate`` of path, and at every ``P[]``); consecutive
@@ -30,6 +31,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import itertools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -252,7 +254,7 @@ class _Interpreter:
             speed = motion_.speed * (1e-3 if motion_.unit == "mm/sec" else 1e-2 / 60.0) * self.override
         self.moves.append(
             Move(
-                motion_.kind, q, speed, seconds, motion_.cnt is None or motion_.kind == "J", bool(self.laser),
+                motion_.kind, q, speed, seconds, motion_.cnt is None, bool(self.laser),
                 "beam" if self.utool == self.cell.utool else "flange", source, line,
             )
         )  # fmt: skip
@@ -518,8 +520,55 @@ def drive(program: RobotProgram, *, robot: Robot, cell: Cell) -> Drive:
         chain.clear()
 
     out.add(q[None], np.zeros((1, 6)), np.zeros(1), scanning=False, run=-1)  # the start pose
+    joint_chain: list[Move] = []
+
+    def flush_joints() -> None:
+        """J moves: one alone jerk-limited from rest to rest (ruckig); a chain of CNT moves
+        through its points without stopping (timed within the speed and acceleration limits)."""
+        nonlocal q, clock, run
+        if not joint_chain:
+            return
+        first, last = joint_chain[0], joint_chain[-1]
+        if first.seconds is not None:
+            full = motion.point_to_point(limits.controller(q), limits.controller(last.q), limits, dt)
+            fraction = min(1.0, full.duration / max(first.seconds, 1e-9))
+        else:
+            fraction = float(first.speed or 1.0)
+        scaled = dataclasses.replace(limits, speed=limits.speed * fraction)
+        if first.laser:
+            run += 1
+        if len(joint_chain) == 1:
+            j0, j1 = limits.controller(q), limits.controller(last.q)
+            if not np.allclose(j0, j1, atol=1e-12):
+                p2p = motion.point_to_point(j0, j1, scaled, dt)
+                joints = np.vstack([limits.joints(p2p.samples), last.q[None]])
+                velocity = np.vstack([p2p.velocities, np.zeros((1, 6))])
+                out.add(
+                    joints, velocity, clock + np.append(p2p.times, p2p.duration), scanning=last.laser, run=run
+                )
+                clock += p2p.duration
+        else:  # the joint-space polyline, sampled about a frame period apart at full speed
+            corners = limits.controller(np.vstack([q, *(m.q for m in joint_chain)]))
+            pieces = [corners[:1]]
+            for a, b in itertools.pairwise(corners):
+                steps = max(1, math.ceil(float(np.max(np.abs(b - a) / scaled.speed)) / dt))
+                pieces.append(a + np.outer(np.arange(1, steps + 1) / steps, b - a))
+            path = np.vstack(pieces)
+            s = np.concatenate(
+                [[0.0], np.cumsum(np.max(np.abs(np.diff(path, axis=0)) / scaled.speed, axis=1))]
+            )
+            timing = motion.time_path(path, s, speed=1.0, limits=scaled, min_step=dt)
+            joints = limits.joints(path[1:])
+            joints[-1] = last.q
+            out.add(joints, timing.velocity[1:], clock + timing.time[1:], scanning=last.laser, run=run)
+            clock += float(timing.time[-1])
+        clock += last.dwell
+        q = last.q
+        joint_chain.clear()
+
     for move in program.moves:
         if move.kind == "L":
+            flush_joints()
             if chain and (
                 chain[-1].fine or chain[-1].laser != move.laser or chain[-1].tool != move.tool
                 or chain[-1].speed != move.speed or chain[-1].seconds is not None or move.seconds is not None
@@ -529,25 +578,13 @@ def drive(program: RobotProgram, *, robot: Robot, cell: Cell) -> Drive:
             chain.append(move)
             continue
         flush_chain()
-        j0, j1 = limits.controller(q), limits.controller(move.q)
-        if move.seconds is not None:
-            full = motion.point_to_point(j0, j1, limits, dt)
-            fraction = min(1.0, full.duration / max(move.seconds, 1e-9))
-        else:
-            fraction = float(move.speed or 1.0)
-        scaled = dataclasses.replace(limits, speed=limits.speed * fraction)
-        if np.allclose(j0, j1, atol=1e-12):
-            clock += move.dwell
-            continue
-        p2p = motion.point_to_point(j0, j1, scaled, dt)
-        times = np.append(p2p.times, p2p.duration)
-        joints = np.vstack([limits.joints(p2p.samples), move.q[None]])
-        velocity = np.vstack([p2p.velocities, np.zeros((1, 6))])
-        if move.laser:
-            run += 1
-        out.add(joints, velocity, clock + times, scanning=move.laser, run=run)
-        clock += p2p.duration + move.dwell
-        q = move.q
+        if joint_chain and (
+            joint_chain[-1].fine or joint_chain[-1].laser != move.laser or joint_chain[-1].speed != move.speed
+            or joint_chain[-1].seconds is not None or move.seconds is not None or joint_chain[-1].dwell > 0
+        ):  # fmt: skip
+            flush_joints()
+        joint_chain.append(move)
+    flush_joints()
     flush_chain()
     columns = [np.concatenate(c) for c in out.columns()]
     q_all = columns[0]

@@ -451,7 +451,10 @@ class Scenario:
             utool=p["utool"], uframes=uframes, laser=p["laser_output"], standoff=scanner.standoff,
             frame_rate=scanner.frame_rate,
         )  # fmt: skip
-        loaded = program.load_program(self.base_dir / p["program"], robot=robot, cell=cell)
+        path = self.base_dir / p["program"]
+        if not path.is_file():
+            raise ScenarioError(f"path.program: program file not found: {path}")
+        loaded = program.load_program(path, robot=robot, cell=cell)
         drive = program.drive(loaded, robot=robot, cell=cell)
         with _keys(paths):
             limits.check_count(

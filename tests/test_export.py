@@ -12,6 +12,7 @@ and `[path] strategy = "program"` (an existing .LS or joints CSV driven and scan
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from datetime import datetime
@@ -232,6 +233,57 @@ def test_a_bad_joints_csv_is_refused_naming_its_line(tmp_path, capsys):
         ["run", str(_program_scenario(tmp_path, "BAD.csv")), "--out", str(tmp_path / "o")], capsys
     )
     assert_refused(code, err, tmp_path / "o", r"BAD\.csv:3: outside the joint limits \(J5 max")
+
+
+@pytest.mark.parametrize(
+    ("path", "pattern"),
+    [
+        ('strategy = "program"\n', r"path\.program: strategy = 'program' needs a program file"),
+        ('strategy = "program"\nprogram = "none.LS"\n', r"path\.program: program file not found: .*none\.LS"),
+        ('strategy = "program"\nprogram = "quick.toml"\n', r"quick\.toml:1: unknown program format"),
+        ('strategy = "program"\nprogram = "p.LS"\nutool = 0\n', r"path\.utool"),
+        ('strategy = "program"\nprogram = "p.LS"\nlaser_output = 0\n', r"path\.laser_output"),
+    ],
+)
+def test_program_keys_are_checked(path, pattern, quick_run, capsys):
+    folder, _ = quick_run
+    scenario = folder / "keys.toml"
+    scenario.write_text(QUICK_SPHERE.replace("[path]\n", f"[path]\n{path}"))
+    code, _, err = cli_in_process(["run", str(scenario), "--out", str(folder / "keys_out")], capsys)
+    assert_refused(code, err, None, pattern)
+
+
+def test_a_user_frame_and_the_flange_tool(tmp_path):
+    """A Cartesian P[] in a user frame with UTOOL 0 (the flange) reaches the pose it names."""
+    q = ROBOT.start + np.radians([5.0, 10.0, 5.0, 10.0, 20.0, 30.0])
+    uf = [100.0, -50.0, 20.0, 0.0, 0.0, 30.0]
+    world_from_uf = program.user_frame(ROBOT, uf)
+    local = np.linalg.inv(world_from_uf) @ ROBOT.fk(q, "flange")
+    w, p, r = _wpr(local[:3, :3])
+    j = ROBOT.limits.controller(q)
+    turns = tuple(int(np.floor((np.degrees(j[k]) + 180) / 360)) for k in (0, 3, 5))
+    position = fanuc_ls.Position(
+        1, 3, 0, pose=(*(local[:3, 3] * 1e3), w, p, r),
+        config=kinematics.CONFIGURATIONS[ROBOT.configuration_index(q)].fanuc, turns=turns,
+    )  # fmt: skip
+    lines = [
+        "/PROG  UF",
+        "/MN",
+        "   1:  UFRAME_NUM=3 ;",
+        "   2:  UTOOL_NUM=0 ;",
+        "   3:J P[1] 10% FINE ;",
+        "/POS",
+    ]
+    (tmp_path / "UF.LS").write_text(
+        "\n".join([*lines, *fanuc_ls.render_position(position, decimals=9), "/END", ""])
+    )
+    cell = program.Cell(1, {0: program.controller_world(ROBOT), 3: world_from_uf}, 1, STANDOFF, 10.0)
+    (move,) = program.load_program(tmp_path / "UF.LS", robot=ROBOT, cell=cell).moves
+    np.testing.assert_allclose(move.q, q, atol=1e-7)
+    with pytest.raises(ProgramError, match=r"UF\.LS:3: unknown UFRAME 3"):
+        program.load_program(
+            tmp_path / "UF.LS", robot=ROBOT, cell=dataclasses.replace(cell, uframes={0: np.eye(4)})
+        )
 
 
 def test_export_refuses_bad_names_and_sources(quick_run, tmp_path, capsys):
