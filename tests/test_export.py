@@ -328,3 +328,54 @@ if __name__ == "__main__" and "--update" in sys.argv:
         for name, text in golden_files(*args).items():
             (folder / name).write_text(text)
         print(f"recorded {folder}")
+
+
+def test_a_curved_link_passes_its_extra_points_without_stopping(tmp_path):
+    """Frames a bent link needs beyond its stops become J ... CNT moves; driven, the robot goes
+    through them without stopping, and faster than stopping at each."""
+    motion = fixed_motion()
+    bend = np.radians([0.0, 0.0, 0.0, 0.0, 0.0, 25.0]) * np.sin(np.linspace(0, np.pi, 6))[1:-1, None]
+    q = motion.q.copy()
+    q[18:22] += bend  # the second link bows out in J6
+    motion = dataclasses.replace(motion, q=q)
+    pts = export.points(motion, ROBOT, link_tolerance=np.radians(0.5))
+    link = [p for p in pts if p.kind == "J"][3:-1]
+    assert any(not p.fine for p in link) and link[-1].fine
+    files = export.program_files(
+        motion, ROBOT, export.load_controller(), name="BENT", formats=("fanuc",), standoff=STANDOFF, when=WHEN
+    )
+    assert "100% CNT100" in files["BENT.LS"]
+    (tmp_path / "BENT.LS").write_text(files["BENT.LS"])
+    fine = files["BENT.LS"].replace("100% CNT100", "100% FINE")
+    (tmp_path / "FINE.LS").write_text(fine)
+    cell = program.Cell(1, {0: program.controller_world(ROBOT)}, 1, STANDOFF, 10.0)
+    durations = []
+    for name in ("BENT", "FINE"):
+        drive = program.drive(
+            program.load_program(tmp_path / f"{name}.LS", robot=ROBOT, cell=cell), robot=ROBOT, cell=cell
+        )
+        tr = drive.trajectory
+        assert ROBOT.limits.contains(tr.q).all()
+        driven = tr.q[tr.scanning]
+        assert all(np.abs(driven - row).max(axis=1).min() < 1e-7 for row in motion.q[motion.scanning])
+        durations.append(tr.time[-1])
+    assert durations[0] < durations[1]
+
+
+def test_override_and_wait_change_the_timing(tmp_path):
+    text = golden_files("r30ib")["SCAN001.LS"]
+    cell = program.Cell(1, {0: program.controller_world(ROBOT)}, 1, STANDOFF, 10.0)
+    times = {}
+    for name, changed in (
+        ("PLAIN", text),
+        ("HALF", text.replace("   3:  UFRAME_NUM=0 ;", "   3:  OVERRIDE=50% ;\n   3:  UFRAME_NUM=0 ;")),
+        ("WAIT", text.replace("   9:  DO[1]=ON ;", "   9:  DO[1]=ON ;\n   9:  WAIT 2.00(sec) ;")),
+    ):
+        (tmp_path / f"{name}.LS").write_text(changed)
+        tr = program.drive(
+            program.load_program(tmp_path / f"{name}.LS", robot=ROBOT, cell=cell), robot=ROBOT, cell=cell
+        ).trajectory
+        times[name] = (tr.time[-1], np.ptp(tr.time[tr.scanning & (tr.run == 0)]))
+    # half the speed: about twice the time (less: starting and stopping take less of it)
+    assert 1.6 * times["PLAIN"][1] < times["HALF"][1] <= 2 * times["PLAIN"][1] + 1e-9
+    assert times["WAIT"][0] == pytest.approx(times["PLAIN"][0] + 2.0, abs=1e-6)
