@@ -39,3 +39,6 @@ class ProgramError(AllscanError):
     def __init__(self, path: str, line: int, message: str):
         super().__init__(f"{path}:{line}: {message}")
         self.path, self.line, self.message = path, line, message
+
+    def __reduce__(self):  # a worker process (a study's point) sends it back whole
+        return (type(self), (self.path, self.line, self.message))

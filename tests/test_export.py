@@ -314,9 +314,13 @@ def test_export_of_a_scenario_plans_it(quick_run, tmp_path, capsys):
     assert document["convention"].startswith("controller joint angles")
 
 
-def test_a_program_error_is_one_line():
+def test_a_program_error_is_one_line_and_survives_pickling():
+    import pickle
+
     error = ProgramError("a.LS", 3, "bad")
     assert str(error) == "a.LS:3: bad" and error.line == 3
+    again = pickle.loads(pickle.dumps(error))
+    assert (str(again), again.path, again.line, again.message) == ("a.LS:3: bad", "a.LS", 3, "bad")
 
 
 if __name__ == "__main__" and "--update" in sys.argv:
