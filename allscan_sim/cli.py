@@ -300,7 +300,7 @@ def _export_parser(sub) -> None:
         ("--utool", "utool", int, "UTOOL_NUM of the program (the scanner's beam point)"),
         ("--laser-output", "laser_output", int, "DO[n] that switches the laser"),
         ("--cnt", "cnt", int, "CNT of the L moves along a pass (FINE at its end)"),
-        ("--joint-speed", "joint_speed_percent", float, "speed of the J moves, % of the axis speeds"),
+        ("--joint-speed", "joint_speed_percent", float, "speed of the J moves, %% of the axis speeds"),
         ("--max-lines", "max_lines", int, "instructions per program before splitting into sub-programs"),
         (
             "--link-tolerance-deg",

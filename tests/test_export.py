@@ -383,3 +383,8 @@ def test_override_and_wait_change_the_timing(tmp_path):
     # half the speed: about twice the time (less: starting and stopping take less of it)
     assert 1.6 * times["PLAIN"][1] < times["HALF"][1] <= 2 * times["PLAIN"][1] + 1e-9
     assert times["WAIT"][0] == pytest.approx(times["PLAIN"][0] + 2.0, abs=1e-6)
+
+
+def test_export_help_is_printed(capsys):
+    code, out, _ = cli_in_process(["export", "--help"], capsys)
+    assert code == 0 and "--joint-speed" in out and "% of the axis speeds" in out and "NAME.LS" in out
