@@ -80,6 +80,26 @@ def _preset_files() -> dict[str, Any]:
 
 
 PRESETS: tuple[str, ...] = tuple(sorted(_preset_files()))
+# The pass planner's keys (strategy = planned, allscan_sim/passplan.py).
+PLANNED_KEYS = {
+    "coverage_goal": Key(
+        "float", 0.97, "strategy = planned: share of the target's area the chosen passes must cover",
+        low=0, high=1, open_low=True,
+    ),
+    "headings": Key("int", 4, "strategy = planned: sweep directions over a half turn", low=1, high=36),
+    "lanes_per_swath": Key(
+        "int", 2, "strategy = planned: candidate lanes per swath width (their offset: swath / this)",
+        low=1, high=8,
+    ),
+    "tilt_deg": Key(
+        "float", 30.0, "strategy = planned: tilt of the sideways looks from the vertical (0: none)",
+        low=0, high=60,
+    ),
+    "time_limit_s": Key(
+        "float", 10.0, "strategy = planned: time limit of the selection's integer programme",
+        low=0, high=600, open_low=True,
+    ),
+}  # fmt: skip
 SCHEMA: dict[str, dict[str, Key | dict]] = {
     "component": {
         "type": Key("str", DEFAULT_PART_TYPE, "part kind", choices=("sphere", "mesh")),
@@ -101,8 +121,8 @@ SCHEMA: dict[str, dict[str, Key | dict]] = {
         "strategy": Key(
             "str",
             "rings",
-            "rings | meridians | waypoints (sphere) or raster (any part)",
-            choices=(*SPHERE_STRATEGIES, "raster"),
+            "rings | meridians | waypoints (sphere) or raster, planned (any part)",
+            choices=(*SPHERE_STRATEGIES, "raster", "planned"),
         ),
         "beta_max_deg": Key(
             "float", 45.0, "rings/meridians: polar extent to cover", low=0, high=180, open_low=True
@@ -128,6 +148,7 @@ SCHEMA: dict[str, dict[str, Key | dict]] = {
             low=0,
             high=2000,
         ),
+        **PLANNED_KEYS,
     },
     "robot": {
         "preset": Key(

@@ -16,7 +16,7 @@ from typing import Any, TypeVar, cast
 
 import numpy as np
 
-from . import config, limits, paths, transforms
+from . import config, limits, passplan, paths, transforms
 from .checks import Checks
 from .coverage import CoverageRule, Samples
 from .errormodel import ErrorModel, PoseError
@@ -26,6 +26,7 @@ from .quality import QualityLimits
 from .robot import Robot, RobotOverrides, load_robot
 from .scanner import LaserLineScanner, ScannerSpecification
 from .surfaces import MeshSurface, Sphere, Surface, TargetCells
+from .workcell import Workcell
 
 MIN_PART_SIZE, MAX_PART_SIZE = 0.005, 10.0  # m: a mesh outside this span is almost surely a unit error
 
@@ -34,6 +35,14 @@ T = TypeVar("T")
 
 # The scenario key of each field a domain object (or the path strategies) may name in a SpecError.
 SPEC_KEYS: dict[object, dict[str, str]] = {
+    passplan: {
+        "coverage_goal": "path.coverage_goal",
+        "headings": "path.headings",
+        "lanes_per_swath": "path.lanes_per_swath",
+        "tilt": "path.tilt_deg",
+        "time_limit": "path.time_limit_s",
+        "candidates": "path.strategy",
+    },
     paths: {
         "spacing": "path.overlap",
         "waypoint_spacing": "path.waypoint_spacing_mm",
@@ -388,10 +397,13 @@ class Scenario:
             ),
         )
 
-    def waypoints(self, surface: Surface, scanner: LaserLineScanner, target: TargetCells) -> paths.Waypoints:
+    def waypoints(
+        self, surface: Surface, scanner: LaserLineScanner, target: TargetCells,
+        passes: passplan.PassPlan | None = None,
+    ) -> paths.Waypoints:  # fmt: skip
         """The path's waypoints (refused, naming the key, where they or the scan's frames would
-        exceed the limits of ``limits``)."""
-        waypoints = _built(paths, lambda: self._strategy(surface, scanner, target))
+        exceed the limits of ``limits``); ``passes``: a plan made earlier (strategy planned)."""
+        waypoints = _built(paths, lambda: self._strategy(surface, scanner, target, passes))
         p = self.data["path"]
         frames = float(waypoints.segment_lengths().sum()) / (p["speed_mm_s"] * MM / scanner.frame_rate)
         with _keys(paths):
@@ -401,10 +413,45 @@ class Scenario:
             )  # fmt: skip
         return waypoints
 
-    def _strategy(self, surface: Surface, scanner: LaserLineScanner, target: TargetCells) -> paths.Waypoints:
+    def pass_plan(
+        self, surface: Surface, scanner: LaserLineScanner, target: TargetCells
+    ) -> passplan.PassPlan:
+        """The pass planner's plan (``[path] strategy = "planned"``) on this scenario's part, robot
+        and scanner (builds a workcell for it); its waypoints are the path ``build`` gives."""
+        p = self.data["path"]
+        robot = self.robot()
+        settings = _built(
+            passplan,
+            lambda: passplan.PlannerSettings(
+                coverage_goal=p["coverage_goal"],
+                headings=p["headings"],
+                lanes_per_swath=p["lanes_per_swath"],
+                tilt=p["tilt_deg"] * DEG,
+                time_limit=p["time_limit_s"],
+            ),
+        )
+        cell = Workcell.build(surface, scanner, robot)
+        return _built(
+            passplan,
+            lambda: passplan.plan(
+                surface, target, scanner, robot, cell, self.quality(), settings,
+                max_gap=self.coverage().max_gap, speed=p["speed_mm_s"] * MM, max_tilt=p["max_tilt_deg"] * DEG,
+                clearance=p["clearance_mm"] * MM, waypoint_spacing=p["waypoint_spacing_mm"] * MM,
+            ),
+        )  # fmt: skip
+
+    def _strategy(
+        self,
+        surface: Surface,
+        scanner: LaserLineScanner,
+        target: TargetCells,
+        passes: passplan.PassPlan | None,
+    ) -> paths.Waypoints:
         p = self.data["path"]
         spacing = scanner.swath_width * (1.0 - p["overlap"])
         step = p["waypoint_spacing_mm"] * MM
+        if p["strategy"] == "planned":
+            return (passes or self.pass_plan(surface, scanner, target)).waypoints
         if p["strategy"] == "raster":
             margin = 0.5 * scanner.swath_width
             lo = target.centers.min(axis=0) - margin
@@ -431,8 +478,9 @@ class Scenario:
             )
         return paths.sphere_waypoints(sphere, np.radians(np.array(p["waypoints_deg"])), waypoint_spacing=step)
 
-    def build(self) -> ScanJob:
-        """The scan job of this scenario (reads the part's file and makes its target cells)."""
+    def build(self, *, passes: passplan.PassPlan | None = None) -> ScanJob:
+        """The scan job of this scenario (reads the part's file and makes its target cells);
+        ``passes``: the pass plan made earlier by ``pass_plan`` (strategy planned: not planned again)."""
         surface, scanner = self.surface(), self.scanner()
         target = self.target(surface)
         quality, coverage = self.quality(), self.coverage()
@@ -443,7 +491,7 @@ class Scenario:
             surface=surface,
             target=target,
             scanner=scanner,
-            waypoints=self.waypoints(surface, scanner, target),
+            waypoints=self.waypoints(surface, scanner, target, passes),
             robot=self.robot(),
             clearance=p["clearance_mm"] * MM,
             speed=p["speed_mm_s"] * MM,

@@ -22,13 +22,13 @@ PACKAGE = Path(__file__).parents[1] / "allscan_sim"
 # Bottom to top. A module may import any module of a lower layer, none of its own or above.
 LAYERS: list[set[str]] = [
     {"errors"},
-    {"transforms", "kinematics", "config", "limits", "errormodel"},
+    {"transforms", "kinematics", "config", "limits", "errormodel", "setcover", "tour"},
     {"cloud", "scanner", "embree", "closest", "robot", "motion"},
     {"fitting", "robot_mjcf", "decompose", "quality"},
     {"surfaces"},
     {"paths", "workcell", "coverage", "deviation"},
     {"raycast", "planning"},
-    {"scanning", "estimate"},
+    {"scanning", "estimate", "passplan"},
     {"metrics", "acceptance"},
     {"checks"},
     {"job"},
