@@ -5,8 +5,9 @@ candidates of ``cover`` (m x n, sparse, 0/1), choose x_j in {0, 1} minimising su
 that sum a_e y_e >= goal, with 0 <= y_e <= 1 and y_e <= sum_j cover_ej x_j (an element counts
 once some chosen candidate covers it). ``solve`` hands this integer programme to HiGHS
 (``scipy.optimize.milp``) with a time limit and reports the optimality gap; where HiGHS finds
-no solution in time, or is not asked, the greedy cover (best new area per second, then a pass
-dropping what became redundant) is the answer, without a bound (gap NaN).
+no solution in time or a dearer one, or is not asked, the greedy cover (best new area per
+second, then a local search replacing one or two chosen candidates by a cheaper one) is the
+answer, with HiGHS's bound where there is one (gap NaN without).
 SciPy is imported on first use.
 """
 
@@ -71,6 +72,40 @@ def greedy(cover, areas: np.ndarray, costs: np.ndarray, goal: float) -> np.ndarr
     return np.sort(picked)
 
 
+def improve(cover, areas: np.ndarray, costs: np.ndarray, goal: float, chosen: np.ndarray) -> np.ndarray:
+    """Local search from the cover ``chosen`` (K,): replace one or two chosen candidates by one
+    cheaper unchosen candidate while the goal stays covered, the best such move first, until
+    none is left. ``cover`` (m, n) CSR."""
+    csc = cover.tocsc()
+    chosen = np.array(sorted(int(j) for j in chosen), dtype=int)
+    while len(chosen):
+        count = np.asarray(csc[:, chosen].sum(axis=1)).ravel()
+        covered = float(areas[count > 0].sum())
+        best = (0.0, None, None)  # (saving, removed, added)
+        removals = [(j,) for j in chosen] + [(a, b) for i, a in enumerate(chosen) for b in chosen[i + 1 :]]
+        for removed in removals:
+            drop = np.asarray(csc[:, list(removed)].sum(axis=1)).ravel()
+            lost = (count > 0) & (count - drop == 0)
+            remaining = covered - float(areas[lost].sum())
+            gain = np.asarray(csc.T @ np.where(lost | (count == 0), areas, 0.0)).ravel()
+            ok = remaining + gain >= goal * (1 - TOLERANCE)
+            ok[chosen] = False
+            if remaining >= goal * (1 - TOLERANCE):  # the removed ones were redundant
+                saving, added = float(costs[list(removed)].sum()), None
+            elif ok.any():
+                k = int(np.flatnonzero(ok)[np.argmin(costs[ok])])
+                saving, added = float(costs[list(removed)].sum() - costs[k]), k
+            else:
+                continue
+            if saving > best[0] + 1e-9:
+                best = (saving, removed, added)
+        if best[1] is None:
+            break
+        keep = chosen[~np.isin(chosen, best[1])]
+        chosen = np.sort(np.append(keep, [] if best[2] is None else [best[2]]).astype(int))
+    return chosen
+
+
 def solve(
     cover, areas: np.ndarray, costs: np.ndarray, goal: float, *, time_limit: float, use_milp: bool = True
 ) -> Cover:
@@ -84,7 +119,7 @@ def solve(
     m, n = cover.shape
     areas, costs = np.asarray(areas, dtype=float), np.asarray(costs, dtype=float)
     goal = min(goal, _covered_area(cover, areas, np.arange(n)))
-    fallback = greedy(cover, areas, costs, goal)
+    fallback = improve(cover, areas, costs, goal, greedy(cover, areas, costs, goal))
     fallback_cost = float(costs[fallback].sum())
     # Variables: x (n, binary) then y (m, continuous in [0, 1]).
     objective = np.concatenate([costs, np.zeros(m)])
@@ -110,6 +145,8 @@ def solve(
         status = str(result.message)
         if result.x is not None:
             chosen = np.flatnonzero(result.x[:n] > 0.5)
+            if result.status != 0:  # not proved optimal: polish it
+                chosen = improve(cover, areas, costs, goal, chosen)
             cost = float(costs[chosen].sum())
             if cost <= fallback_cost + 1e-9 and _covered_area(cover, areas, chosen) >= goal * (1 - 1e-6):
                 return Cover(

@@ -10,7 +10,7 @@ All in mm, standing on the floor (z = 0), centred on the part origin in x and y:
   standing up along its edge (20 mm thick), the kind of part a body shop scans;
 - blade.stl: a turbine-blade-like twisted airfoil (NACA 4412 section, 160 mm chord, 500 mm span,
   35 degrees of twist) cantilevered from a root block, lying along y;
-- pebble.stl: an organic, convex egg-shaped pebble (600 x 420 x 220) of about 100 000 faces, the
+- pebble.stl: an organic, convex egg-shaped pebble (600 x 423 x 220) of 99 372 faces, the
   part that times the planner on a large mesh (convex: it collides through its hull, no CoACD).
 
 The hub (scripts/make_parts.py) is the fourth industrial part. Each concave part also gets its
@@ -131,13 +131,35 @@ def blade(sections: int = 60, points: int = 60) -> trimesh.Trimesh:
     return mesh
 
 
-def pebble(count: int = 159) -> trimesh.Trimesh:
-    """The convex egg-shaped pebble (see the module docstring), about 100 000 faces."""
-    sphere = trimesh.creation.uv_sphere(radius=1.0, count=[count, count])
-    v = sphere.vertices
-    egg = 1.0 + 0.12 * v[:, 0]  # wider at +x: an egg's taper, still convex
-    vertices = np.c_[300.0 * v[:, 0], 210.0 * v[:, 1] * egg, 110.0 * (v[:, 2] + 1.0)]
-    mesh = trimesh.Trimesh(vertices, sphere.faces, process=True)
+def _cube_sphere(n: int) -> trimesh.Trimesh:
+    """A unit sphere from the six faces of a cube, each an n x n grid (12 n² faces; no poles, so
+    at most six faces meet at a vertex)."""
+    t = np.linspace(-1.0, 1.0, n + 1)
+    uu, vv = np.meshgrid(t, t, indexing="ij")
+    grid = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    a, b, c, d = grid[:-1, :-1].ravel(), grid[1:, :-1].ravel(), grid[1:, 1:].ravel(), grid[:-1, 1:].ravel()
+    vertices, faces = [], []
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            p = np.empty(((n + 1) ** 2, 3))
+            p[:, axis] = sign
+            p[:, (axis + 1) % 3], p[:, (axis + 2) % 3] = uu.ravel(), vv.ravel()
+            offset = sum(len(v) for v in vertices)
+            quads = np.c_[a, b, c, a, c, d].reshape(-1, 3) + offset
+            faces.append(quads if sign > 0 else quads[:, ::-1])
+            vertices.append(p)
+    points = np.vstack(vertices)
+    mesh = trimesh.Trimesh(points / np.linalg.norm(points, axis=1, keepdims=True), np.vstack(faces), process=True)
+    mesh.fix_normals()
+    return mesh
+
+
+def pebble(n: int = 91) -> trimesh.Trimesh:
+    """The convex egg-shaped pebble (see the module docstring), 99 372 faces."""
+    v = _cube_sphere(n)
+    egg = 1.0 + 0.12 * v.vertices[:, 0]  # wider at +x: an egg's taper, still convex
+    x, y, z = v.vertices.T
+    mesh = trimesh.Trimesh(np.c_[300.0 * x, 210.0 * y * egg, 110.0 * (z + 1.0)], v.faces, process=True)
     mesh.fix_normals()
     return mesh
 
