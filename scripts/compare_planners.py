@@ -1,20 +1,22 @@
 """Compare the pass planner with the fixed paths and the greedy next-best-view, part by part.
 
     python scripts/compare_planners.py [--cases default mesh_hub ...] [--no-greedy] [--quick]
-        [--json FILE] [--out BENCHMARKS.md]
+        [--json FILE] [--out BENCHMARKS.md] [--from-json FILE]
 
 For each comparison scenario (the default sphere; the hub, bracket, panel, blade and pebble
 meshes) it runs, with ``allscan run``'s pipeline:
 
 - the fixed path: raster (the scenario's direction and overlap; on the sphere also its rings);
-- the planned path (``[path] strategy = "planned"``), its coverage goal raised to the raster's
-  measured coverage + 0.5 % (so that the time is compared at equal or better coverage), but
-  never below the scenario's own goal;
+- the best raster: the fastest of rasters along x and y at overlaps 0.1, 0.3 and 0.5 that meets
+  the scenario's coverage check (where none does, the one of the highest coverage);
+- the planned path (``[path] strategy = "planned"``), its coverage goal set to the best raster's
+  measured coverage + 0.5 % (so that the time is compared at equal or better coverage; where no
+  raster passes the check, at least the scenario's own ``coverage_goal``);
 - the greedy next-best-view of ``scripts/plan_baselines.py`` in the planning environment
   (``--no-greedy`` leaves it out; it takes minutes per part).
 
 and prints a markdown table: coverage (as ``allscan run`` measures it), passes, scan + travel
-time (s), the planned time's change against raster, the planning wall time (s: making the path
+time (s), the time's change against the best raster, the planning wall time (s: making the path
 and its trajectory; for the greedy planner its whole episode), and for the planner the
 selection's method, optimality gap and candidate count. ``--out`` replaces the section
 "## Pass planning" of that markdown file with the table, the machine and the date.
@@ -40,7 +42,9 @@ from allscan_sim.scenario import Scenario
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
 CASES = ("default", "mesh_hub", "mesh_bracket", "mesh_panel", "mesh_blade", "mesh_pebble")
-MARGIN = 0.005  # the planner's goal: the raster's coverage + 0.5 %
+MARGIN = 0.005  # the planner's goal: the best raster's coverage + 0.5 %
+RASTER_OVERLAPS = (0.1, 0.3, 0.5)  # the raster grid the best raster is chosen from
+RASTER_DIRECTIONS = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
 SECTION = "## Pass planning"
 
 
@@ -57,7 +61,12 @@ def fixed(name: str, strategy: str, values: dict) -> dict:
     planned = pipeline.plan(job)
     planning = time.perf_counter() - t0
     run = pipeline.run(planned)
-    return _row(strategy, job, run, planning)
+    row = _row(strategy, job, run, planning)
+    direction = scenario.key("path.direction")
+    row.update(
+        overlap=scenario.key("path.overlap"), heading="along x" if abs(direction[0]) > 0.5 else "along y"
+    )
+    return row
 
 
 def planned(name: str, goal: float, values: dict) -> dict:
@@ -117,12 +126,26 @@ def _row(label: str, job, run, planning: float) -> dict:
 
 
 def compare(name: str, *, with_greedy: bool, quick: bool, candidates: int) -> list[dict]:
-    values = {"scanner.model": "coarse"} if quick else {}
+    values = {"scanner.model": "coarse", "path.speed_mm_s": 200.0, "path.headings": 2} if quick else {}
     rows = [fixed(name, "raster", values)]
     if name == "default":
         rows.append(fixed(name, "rings", values))
-    base_goal = _load(name, values).key("path.coverage_goal")
-    goal = float(min(1.0, max(base_goal, rows[0]["coverage"] + MARGIN)))
+    # The best raster: the fastest of the grid that meets the scenario's coverage check (or, if
+    # none does, the one of the highest coverage); the planner is compared with it.
+    grid = [
+        fixed(name, "raster", {**values, "path.overlap": overlap, "path.direction": direction})
+        for overlap in RASTER_OVERLAPS
+        for direction in RASTER_DIRECTIONS
+    ]
+    meets = [r for r in grid if r["coverage"] >= r["min_coverage"]]
+    best = min(meets, key=lambda r: r["time_s"]) if meets else max(grid, key=lambda r: r["coverage"])
+    best["path"] = f"best raster ({best['overlap']:g} overlap, {best['heading']})"
+    best["baseline"] = True
+    rows.append(best)
+    goal = best["coverage"] + MARGIN
+    if not meets:  # no raster passes the check: at least the scenario's own goal
+        goal = max(goal, _load(name, values).key("path.coverage_goal"))
+    goal = float(min(1.0, goal))
     rows.append(planned(name, round(goal, 4), values))
     if with_greedy:
         rows.append(greedy(name, values, candidates=candidates, seed=0))
@@ -133,11 +156,11 @@ def compare(name: str, *, with_greedy: bool, quick: bool, candidates: int) -> li
 
 def table(rows: list[dict]) -> str:
     lines = [
-        "| part | path | coverage | passes | time: scan + travel (s) | vs raster | planning (s) "
+        "| part | path | coverage | passes | time: scan + travel (s) | vs best raster | planning (s) "
         "| selection |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    raster = {r["case"]: r for r in rows if r["path"] == "raster"}
+    raster = {r["case"]: r for r in rows if r.get("baseline")}
     for r in rows:
         base = raster.get(r["case"])
         change = f"{r['time_s'] / base['time_s'] - 1:+.0%}" if base and r is not base else ""
@@ -182,13 +205,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
     parser.add_argument("--no-greedy", action="store_true", help="leave the greedy next-best-view out")
     parser.add_argument("--candidates", type=int, default=32, help="greedy: candidate passes per step")
-    parser.add_argument("--quick", action="store_true", help="the coarse scanner (a smoke test)")
+    parser.add_argument(
+        "--quick", action="store_true", help="the coarse scanner at 200 mm/s, two headings (a smoke test)"
+    )
     parser.add_argument("--json", type=Path, help="also write the rows as JSON")
     parser.add_argument("--out", type=Path, help=f"replace the section {SECTION!r} of this markdown file")
+    parser.add_argument(
+        "--from-json", type=Path, help="render the rows of an earlier --json instead of running"
+    )
     args = parser.parse_args(argv)
-    rows: list[dict] = []
+    rows: list[dict] = json.loads(args.from_json.read_text()) if args.from_json else []
     try:
-        for name in args.cases:
+        for name in [] if args.from_json else args.cases:
             rows += compare(
                 name, with_greedy=not args.no_greedy, quick=args.quick, candidates=args.candidates
             )

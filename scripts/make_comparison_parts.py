@@ -149,7 +149,8 @@ def _cube_sphere(n: int) -> trimesh.Trimesh:
             faces.append(quads if sign > 0 else quads[:, ::-1])
             vertices.append(p)
     points = np.vstack(vertices)
-    mesh = trimesh.Trimesh(points / np.linalg.norm(points, axis=1, keepdims=True), np.vstack(faces), process=True)
+    points /= np.linalg.norm(points, axis=1, keepdims=True)
+    mesh = trimesh.Trimesh(points, np.vstack(faces), process=True)
     mesh.fix_normals()
     return mesh
 
