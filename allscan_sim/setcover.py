@@ -81,7 +81,7 @@ def improve(cover, areas: np.ndarray, costs: np.ndarray, goal: float, chosen: np
     while len(chosen):
         count = np.asarray(csc[:, chosen].sum(axis=1)).ravel()
         covered = float(areas[count > 0].sum())
-        best = (0.0, None, None)  # (saving, removed, added)
+        best: tuple[float, tuple[int, ...] | None, int | None] = (0.0, None, None)  # saving, removed, added
         removals = [(j,) for j in chosen] + [(a, b) for i, a in enumerate(chosen) for b in chosen[i + 1 :]]
         for removed in removals:
             drop = np.asarray(csc[:, list(removed)].sum(axis=1)).ravel()

@@ -22,9 +22,15 @@ def test_embedded_default_is_the_shipped_default_file():
 
 def test_every_shipped_scenario_loads():
     names = sorted(p.name for p in SCENARIOS.glob("*.toml"))
-    assert names == ["default.toml", "mesh_hub.toml", "mesh_pan.toml", "thesis_sphere.toml"]
+    planned = ["mesh_blade.toml", "mesh_bracket.toml", "mesh_panel.toml", "mesh_pebble.toml"]
+    assert names == sorted(["default.toml", "mesh_hub.toml", "mesh_pan.toml", "thesis_sphere.toml", *planned])
     for path in SCENARIOS.glob("*.toml"):
-        job = Scenario.load(path).build()
+        scenario = Scenario.load(path)
+        if path.name in planned:  # the pass planner's scenarios: planned quickly (test_passplan plans them)
+            scenario = scenario.with_values(
+                {"scanner.model": "coarse", "path.speed_mm_s": 400.0, "path.headings": 1}
+            )
+        job = scenario.build()
         assert job.name == path.stem
         assert len(job.target) > 0 and len(job.waypoints) > 0
 
