@@ -164,7 +164,7 @@ def solve(
 
 
 def _gap(cost: float, bound: float) -> float:
-    """The relative gap (cost - bound) / cost; NaN without a bound."""
-    if not np.isfinite(bound):
+    """The relative gap (cost - bound) / cost; NaN without a bound (none, or HiGHS's trivial 0)."""
+    if not np.isfinite(bound) or bound <= 0:
         return float("nan")
     return max(0.0, (cost - bound) / cost) if cost > 0 else 0.0

@@ -107,6 +107,7 @@ def greedy(name: str, values: dict, *, candidates: int, seed: int) -> dict:
     return {
         "path": "greedy NBV", "coverage": s["coverage"], "passes": s["steps"], "scan_s": s["scan_time_s"],
         "travel_s": s["travel_time_s"], "time_s": s["time_s"], "planning_s": wall,
+        "min_coverage": env.job.checks.min_coverage,
     }  # fmt: skip
 
 
@@ -166,10 +167,11 @@ def table(rows: list[dict]) -> str:
         change = f"{r['time_s'] / base['time_s'] - 1:+.0%}" if base and r is not base else ""
         selection = ""
         if r["path"] == "planned":
-            gap = "n/a" if not np.isfinite(r["gap"]) else f"{r['gap']:.1%}"
+            gap = "n/a" if not np.isfinite(r["gap"]) or r["gap"] >= 1.0 else f"{r['gap']:.1%}"  # 1: bound 0
             selection = f"{r['method']}, gap {gap}, {r['candidates']} candidates, goal {r['goal']:.1%}"
+        below = " (below the check)" if r["coverage"] < r.get("min_coverage", 0.0) else ""
         lines.append(
-            f"| {r['case']} | {r['path']} | {r['coverage']:.2%} | {r['passes']} | {r['time_s']:.1f} "
+            f"| {r['case']} | {r['path']} | {r['coverage']:.2%}{below} | {r['passes']} | {r['time_s']:.1f} "
             f"({r['scan_s']:.1f} + {r['travel_s']:.1f}) | {change} | {r['planning_s']:.1f} | {selection} |"
         )
     return "\n".join(lines)
