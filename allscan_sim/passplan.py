@@ -133,7 +133,8 @@ def _view(look: int, e: np.ndarray, tilt: float) -> np.ndarray | None:
 def lanes(
     surface: Surface, target_points: np.ndarray, *, heading: float, step: float, swath: float, spacing: float
 ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Straight lanes along ``heading`` (rad, in the world xy plane), ``step`` m apart, projected
+    """Straight lanes along ``heading`` (rad, in the world xy plane), ``step`` m apart and centred
+    on the target (one down its middle, the outermost within half a step of its edges), projected
     down onto ``surface`` and trimmed to the target (``target_points`` (S, 3) within half a
     ``swath``), waypoints ``spacing`` m apart: per run of hits, (points, normals (N, 3), travel (3,))."""
     d = np.array([np.cos(heading), np.sin(heading), 0.0])
@@ -141,7 +142,9 @@ def lanes(
     u, v = target_points @ d, target_points @ e
     top = surface.bounds()[1, 2] + 1.0
     out = []
-    for lane in np.arange(v.min() + 0.5 * step, v.max() + 0.5 * step, step):
+    middle = 0.5 * (v.min() + v.max())  # the lanes are centred on the target: one runs down its middle
+    count = int(np.floor(0.5 * (v.max() - v.min()) / step + 0.5))
+    for lane in middle + step * np.arange(-count, count + 1):
         near = np.abs(v - lane) <= 0.5 * swath
         if not near.any():
             continue

@@ -10,7 +10,7 @@ meshes) it runs, with ``allscan run``'s pipeline:
 - the best raster: the fastest of rasters along x and y at overlaps 0.1, 0.3 and 0.5 that meets
   the scenario's coverage check (where none does, the one of the highest coverage);
 - the planned path (``[path] strategy = "planned"``), its coverage goal set to the best raster's
-  measured coverage + 0.5 % (so that the time is compared at equal or better coverage; where no
+  measured coverage + 0.2 % (so that the time is compared at equal or better coverage; where no
   raster passes the check, at least the scenario's own ``coverage_goal``);
 - the greedy next-best-view of ``scripts/plan_baselines.py`` in the planning environment
   (``--no-greedy`` leaves it out; it takes minutes per part).
@@ -42,7 +42,7 @@ from allscan_sim.scenario import Scenario
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
 CASES = ("default", "mesh_hub", "mesh_bracket", "mesh_panel", "mesh_blade", "mesh_pebble")
-MARGIN = 0.005  # the planner's goal: the best raster's coverage + 0.5 %
+MARGIN = 0.002  # the planner's goal: the best raster's coverage + 0.2 % (its estimate's error)
 RASTER_OVERLAPS = (0.1, 0.3, 0.5)  # the raster grid the best raster is chosen from
 RASTER_DIRECTIONS = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
 SECTION = "## Pass planning"
