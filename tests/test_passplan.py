@@ -61,6 +61,11 @@ def test_the_plan_is_a_set_cover_of_evaluated_candidates(sphere_run):
     assert set(plan.seconds) == {"candidates", "evaluate", "select", "order"}
 
 
+def test_parallel_passes_on_the_sphere_alternate_directions(sphere_run):
+    plan, _, _ = sphere_run
+    assert len(plan.order) >= 2 and set(plan.direction.tolist()) == {0, 1}
+
+
 def test_reversed_passes_are_scanned_backwards(bracket_run):
     plan, job, _ = bracket_run
     w = job.waypoints
