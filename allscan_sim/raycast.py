@@ -10,8 +10,11 @@ are then displaced by the range noise along their rays and moved by the frame's 
 error (``errormodel``: every draw from the frame's own counter-based streams, keyed by (seed,
 frame index, term), so a frame's points do not depend on which frames ran before it). A part
 with triangles (``Part.ray_mesh``) is cast with Embree where it is available (each point then
-knows its triangle), the rest of the
-cell with MuJoCo.
+knows its triangle), a part that is one
+MuJoCo sphere analytically (the arithmetic of MuJoCo's own ray-sphere test, so the distances and
+normals are MuJoCo's to the last bit); the rest of the cell (floor, robot) with MuJoCo, and only
+for the rays whose segment can meet one of its geoms (``occluders``): a frame's laser rays and
+witness rays then need almost no MuJoCo call, and give the same points as casting everything.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import numpy as np
 
 from . import embree
 from .errormodel import EDGE_RAYS, FrameStreams, PoseField, Term, rotation_matrix, truncated_normal
+from .occluders import Occluders
 from .scanner import LaserLineScanner
 from .workcell import GROUP_COLLISION, GROUP_FLOOR, GROUP_PART, Workcell
 
@@ -42,6 +46,9 @@ class RejectReason(IntEnum):
 
 
 REJECT_REASONS: tuple[str, ...] = tuple(r.name.lower() for r in RejectReason)
+# A witness ray meets a sphere part's surface this far from tangent (|cos|) or more: its first hit
+# is then its point to ~1e-11 m (the root is well conditioned), so it needs no cast.
+GRAZING = 1e-3
 
 
 @dataclass(frozen=True)
@@ -63,11 +70,11 @@ class RayCaster:
     def __init__(self, cell: Workcell, spec: LaserLineScanner, *, use_embree: bool = True):
         self.cell, self.spec = cell, spec
         self.fan = spec.fan_in_scanner()
+        self.fan_columns = np.ascontiguousarray(self.fan.T)  # (3, R)
         rays = len(self.fan)
         self._geomid = np.empty(rays, dtype=np.int32)
         self._dist = np.empty(rays)
         self._normal = np.empty((rays, 3))
-        self._face = np.full(rays, -1, dtype=np.int64)
         # Rays see the floor, the part and the robot's collision geoms, never the visual copies.
         # A part with triangles is handed to Embree when it is available, so MuJoCo then casts
         # against the other groups only.
@@ -76,10 +83,16 @@ class RayCaster:
         part_geoms = np.flatnonzero(cell.model.geom_group == GROUP_PART)
         self.part_mesh = None
         triangles = cell.part.ray_mesh()
+        self.part_sphere = None  # the part's geom id where it is one MuJoCo sphere
         if use_embree and triangles is not None and embree.available() and len(part_geoms) == 1:
             self.part_mesh = embree.MeshIntersector(*triangles)
             self.part_geom = int(part_geoms[0])
             self.geomgroup[GROUP_PART] = 0
+        elif len(part_geoms) == 1 and cell.model.geom_type[part_geoms[0]] == mujoco.mjtGeom.mjGEOM_SPHERE:
+            self.part_sphere = self.part_geom = int(part_geoms[0])
+        self.occluders = Occluders(cell, self.geomgroup)
+        self.other_group = self.geomgroup.copy()  # everything but the part
+        self.other_group[GROUP_PART] = 0
         # is_part[geomid] for geomid in -1..ngeom-1 (index -1 is the extra last entry: a miss).
         self.is_part = np.append(cell.model.geom_group == GROUP_PART, False)
         self.scanner_site = cell.model.site("scanner").id
@@ -90,35 +103,15 @@ class RayCaster:
         self.cos_max_incidence = np.cos(spec.max_incidence)
 
     def cast(self, origin: np.ndarray, directions: np.ndarray):
-        """``mj_multiRay`` from ``origin`` (3,) along unit ``directions`` (n, 3), scanner excluded.
+        """Every ray from ``origin`` (3,) along unit ``directions`` (n, 3) against the whole cell
+        (the scanner excluded): MuJoCo, and Embree for a mesh part.
 
-        Returns (dist (n,), geomid (n,), normal (n, 3), face (n,)) views; dist is -1 and geomid -1
-        on a miss; face is the part's triangle where Embree cast the part (else -1).
+        Returns (dist (n,), geomid (n,), normal (n, 3), face (n,)); dist is -1 and geomid -1 on a
+        miss; face is the part's triangle where Embree cast the part (else -1).
         """
-        n = len(directions)
-        if n > len(self._dist):
-            self._geomid = np.empty(n, dtype=np.int32)
-            self._dist = np.empty(n)
-            self._normal = np.empty((n, 3))
-            self._face = np.full(n, -1, dtype=np.int64)
-        geomid, dist, normal, face = self._geomid[:n], self._dist[:n], self._normal[:n], self._face[:n]
-        self.rays_cast += n
-        m, d = self.cell.model, self.cell.data
-        mujoco.mj_multiRay(
-            m,
-            d,
-            origin,
-            np.ascontiguousarray(directions).ravel(),
-            self.geomgroup,
-            1,
-            self.cell.scanner_body,
-            geomid,
-            dist,
-            normal.reshape(-1),
-            n,
-            mujoco.mjMAXVAL,
-        )
-        face[:] = -1
+        self.rays_cast += len(directions)
+        dist, geomid, normal = (a.copy() for a in self._multi_ray(origin, directions, self.geomgroup))
+        face = np.full(len(directions), -1, dtype=np.int64)
         if self.part_mesh is not None:
             part_dist, part_face, part_normal = self.part_mesh.cast(origin, directions)
             nearer = part_dist < np.where(dist < 0, np.inf, dist)
@@ -130,14 +123,94 @@ class RayCaster:
             )
         return dist, geomid, normal, face
 
+    def _multi_ray(self, origin: np.ndarray, directions: np.ndarray, geomgroup: np.ndarray):
+        """``mj_multiRay`` of the geoms in ``geomgroup``: (dist, geomid, normal) views of the buffers."""
+        n = len(directions)
+        if n > len(self._dist):
+            self._geomid = np.empty(n, dtype=np.int32)
+            self._dist = np.empty(n)
+            self._normal = np.empty((n, 3))
+        geomid, dist, normal = self._geomid[:n], self._dist[:n], self._normal[:n]
+        if n:
+            mujoco.mj_multiRay(
+                self.cell.model,
+                self.cell.data,
+                origin,
+                np.ascontiguousarray(directions).ravel(),
+                geomgroup,
+                1,
+                self.cell.scanner_body,
+                geomid,
+                dist,
+                normal.reshape(-1),
+                n,
+                mujoco.mjMAXVAL,
+            )
+        return dist, geomid, normal
+
+    def _first_hits(self, origin: np.ndarray, directions: np.ndarray):
+        """What ``cast`` returns, cast as cheaply as possible: the part first (analytically, or by
+        Embree), then MuJoCo only for the rays that miss it or whose segment to it can meet an
+        occluder (``occluders``)."""
+        if self.part_sphere is None and self.part_mesh is None:
+            return self.cast(origin, directions)
+        self.rays_cast += len(directions)
+        if self.part_mesh is not None:
+            dist, face, normal = self.part_mesh.cast(origin, directions)
+            hit = np.isfinite(dist)
+            dist[~hit] = -1.0
+            ends = origin + np.where(hit, dist, 0.0)[:, None] * directions
+        else:
+            dist = self._sphere_distance(origin, directions)
+            hit = dist >= 0
+            ends = origin + dist[:, None] * directions
+            normal = self._sphere_normal(ends)
+            face = np.full(len(directions), -1, dtype=np.int64)
+        normal[~hit] = 0.0
+        geomid = np.where(hit, self.part_geom, -1).astype(np.int32)
+        others = np.flatnonzero(~hit | self.occluders.blocking(origin, ends))
+        other_dist, other_geom, other_normal = self._multi_ray(origin, directions[others], self.other_group)
+        part_dist = dist[others]
+        # A tie goes where ``cast`` sends it: to MuJoCo's first geom for a MuJoCo part, else to MuJoCo.
+        tie = other_geom < self.part_geom if self.part_sphere is not None else True
+        nearer = (other_dist >= 0) & (
+            (part_dist < 0) | (other_dist < part_dist) | ((other_dist == part_dist) & tie)
+        )
+        chosen = others[nearer]
+        dist[chosen], geomid[chosen], face[chosen] = other_dist[nearer], other_geom[nearer], -1
+        normal[chosen] = other_normal[nearer]
+        return dist, geomid, normal, face
+
+    def _sphere_distance(self, origin: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """(n,) distances to the part sphere along ``directions`` (n, 3) from ``origin`` (3,), -1 on
+        a miss: MuJoCo's ray_sphere and ray_quad, operation for operation (bit-identical)."""
+        center = self.cell.data.geom_xpos[self.part_sphere]
+        radius = self.cell.model.geom_size[self.part_sphere, 0]
+        dif = origin - center
+        u = np.ascontiguousarray(directions.T)
+        a = u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
+        b = u[0] * dif[0] + u[1] * dif[1] + u[2] * dif[2]
+        c = dif[0] * dif[0] + dif[1] * dif[1] + dif[2] * dif[2] - radius * radius
+        det = b * b - a * c
+        real = det >= mujoco.mjMINVAL
+        root = np.sqrt(det, where=real, out=np.zeros_like(det))
+        near, far = (-b - root) / a, (-b + root) / a
+        return np.where(real & (near >= 0), near, np.where(real & (far >= 0), far, -1.0))
+
+    def _sphere_normal(self, hits: np.ndarray) -> np.ndarray:
+        """(n, 3) outward normals of the part sphere at ``hits`` (n, 3), as MuJoCo computes them."""
+        offset = hits - self.cell.data.geom_xpos[self.part_sphere]
+        x, y, z = offset[:, 0], offset[:, 1], offset[:, 2]
+        return offset * (1.0 / np.sqrt(x * x + y * y + z * z))[:, None]
+
     def scan(self, frame_index: int) -> ScanFrame:
         """Scan at the cell's current kinematics (call ``cell.set_joints`` first)."""
         spec, errors = self.spec, self.spec.errors
         data = self.cell.data
         rot = data.site_xmat[self.scanner_site].reshape(3, 3)
         origin = data.site_xpos[self.scanner_site].copy()
-        directions = self.fan @ rot.T
-        dist, geomid, normal, face = (a.copy() for a in self.cast(origin, directions))
+        directions = np.ascontiguousarray((rot @ self.fan_columns).T)  # = fan @ rot.T, 20x faster
+        dist, geomid, normal, face = self._first_hits(origin, directions)
         depth = dist * self.fan[:, 2]  # along the scanner axis
         cos_incidence = -np.einsum("ij,ij->i", directions, normal)
         near, far = spec.depth_of_field
@@ -156,10 +229,8 @@ class RayCaster:
         hits = origin + np.where(dist >= 0, dist, np.nan)[:, None] * directions
         candidates = np.flatnonzero(reason < 0)
         if len(candidates):
-            seen = [
-                self._visible_from(c, hits[candidates], normal[candidates])
-                for c in origin + self.cameras @ rot.T
-            ]
+            seen_points, seen_normals = hits[candidates], normal[candidates]
+            seen = [self._visible_from(c, seen_points, seen_normals) for c in origin + self.cameras @ rot.T]
             visible = np.logical_and(*seen) if spec.cameras_required == "both" else np.logical_or(*seen)
             reason[candidates[~visible]] = RejectReason.CAMERA_OCCLUDED
             self._drop(frame_index, reason, on_part, depth, cos_incidence)
@@ -175,7 +246,8 @@ class RayCaster:
             points = points + along_ray[:, None] * directions[accepted]
         if errors.pose.active:
             rotation_vector, translation = self.pose_error.at(frame_index, origin)
-            points = origin + (points - origin) @ rotation_matrix(rotation_vector).T + translation
+            turned = (rotation_matrix(rotation_vector) @ np.ascontiguousarray((points - origin).T)).T
+            points = origin + turned + translation
         return ScanFrame(
             points=points,
             normals=normal[accepted],
@@ -221,8 +293,35 @@ class RayCaster:
         offset = points - camera
         distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
         directions = offset / distance[:, None]
-        dist = self.cast(camera, directions)[0]
-        tolerance = 1e-6 + 1e-6 * distance
-        unobstructed = (dist < 0) | (dist >= distance - tolerance)
-        front = np.einsum("ij,ij->i", normals, directions) < 0
-        return unobstructed & front
+        facing = np.einsum("ij,ij->i", normals, directions)
+        visible = facing < 0
+        if self.part_sphere is None and self.part_mesh is None:
+            return visible & _clear(self.cast(camera, directions)[0], distance)
+        # Only the rays to points facing the camera matter; each is cast against the part (Embree;
+        # a sphere only where the ray grazes it, as elsewhere its first hit is the point itself)
+        # and, where its segment can meet an occluder, against the rest of the cell (MuJoCo).
+        self.rays_cast += len(points)
+        rays = np.flatnonzero(visible)
+        ray_directions, reach = directions[rays], distance[rays]
+        if self.part_mesh is not None:
+            dist = self.part_mesh.cast(camera, ray_directions)[0]
+        else:
+            dist = np.full(len(rays), np.inf)
+            center = self.cell.data.geom_xpos[self.part_sphere]
+            radius = self.cell.model.geom_size[self.part_sphere, 0]
+            outside = float(np.sum((camera - center) ** 2)) > (radius * (1.0 + GRAZING)) ** 2
+            grazing = facing[rays] > -GRAZING if outside else np.ones(len(rays), dtype=bool)
+            own = self._sphere_distance(camera, ray_directions[grazing])
+            dist[grazing] = np.where(own < 0, np.inf, own)
+        others = np.flatnonzero(self.occluders.blocking(camera, points[rays]))
+        other = self._multi_ray(camera, ray_directions[others], self.other_group)[0]
+        dist[others] = np.where(other >= 0, np.minimum(dist[others], other), dist[others])
+        visible[rays] = _clear(dist, reach)
+        return visible
+
+
+def _clear(dist: np.ndarray, distance: np.ndarray) -> np.ndarray:
+    """Whether witness rays whose first hit is at ``dist`` (n,) (-1 or inf: none) reach their points
+    ``distance`` (n,) m away: a hit within a micrometre (and 1 ppm) of the point is the point."""
+    tolerance = 1e-6 + 1e-6 * distance
+    return (dist < 0) | (dist >= distance - tolerance)

@@ -27,6 +27,7 @@ LAYERS: list[set[str]] = [
     {"fitting", "robot_mjcf", "decompose", "quality"},
     {"surfaces"},
     {"paths", "workcell", "coverage", "deviation"},
+    {"occluders"},
     {"raycast", "planning"},
     {"scanning", "estimate"},
     {"metrics", "acceptance"},
