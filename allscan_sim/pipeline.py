@@ -41,6 +41,7 @@ from .scanning import FrameScans, scan_trajectory
 from .workcell import Workcell
 
 HIT_STRIDE = 8  # keep every 8th ray's hit per line and frame for drawing the laser lines
+LASER_LINE_POINTS = 128  # ... and at most about this many a line (a 6351-point line would fill a recording)
 CLOUD_FILE = "cloud.bin"
 
 
@@ -202,7 +203,7 @@ def run(
         trajectory,
         cloud_path,
         workers=workers,
-        hit_stride=HIT_STRIDE if keep_hits else 0,
+        hit_stride=max(HIT_STRIDE, job.scanner.points_per_line // LASER_LINE_POINTS) if keep_hits else 0,
         progress=advance,
     )
     wall = {**planned.seconds, **scans.seconds}

@@ -11,7 +11,9 @@ Entities (frames as in docs/architecture.md; world = robot base, RIGHT_HAND_Z_UP
     world/scanner/laser         per frame: each laser line, emitter -> hits -> emitter
     world/scanner/beam          per frame: the beam point (laser-line crossing)
     world/scanner/depth_of_field per frame: the depth-of-field band as a box
-    world/cloud                 per frame: that frame's accepted points, coloured by incidence
+    world/cloud                 per frame: that frame's accepted points, coloured by incidence (a
+                                cloud of more than DISPLAYED_POINTS: one voxel-downsampled cloud per
+                                second of scan, at its last frame; cloud.ply keeps every point)
     world/deviation             the same points coloured by their deviation from the part (hidden
                                 at first: a layer to switch on; every k-th point beyond 2 M)
     plots/joints/q1..q6         joint angles (deg); plots/joint_range/... as % of the limits
@@ -37,6 +39,8 @@ blueprint because ``world/part`` shows the part with its coverage colours.
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -70,6 +74,8 @@ STATUS_COLORS = {
 MISSED, OUTSIDE = (225, 60, 60), (150, 150, 155)
 PART_KEYFRAME_S = 1.0  # the part's coverage colours are updated every second of scan time
 DEVIATION_POINTS = 2_000_000  # the deviation layer shows at most about this many points
+DISPLAYED_POINTS = 4_000_000  # a larger cloud is shown voxel-downsampled, one cloud per second of scan
+VOXEL = 1e-3  # m, the voxel of the downsampled cloud: one point (the first measured) per voxel and second
 # Anchors of the viridis colour map, for values in [0, 1].
 VIRIDIS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=float)
 # A diverging map for deviations: blue (inside the part) - white (on it) - red (outside).
@@ -152,6 +158,35 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
+def _shown_cloud(run: Run) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The cloud as the 3D view shows it, in batches: (frames (B,), points shown at each (B,),
+    their records). Every point, about a million a batch, at its own frame; a cloud of more than
+    DISPLAYED_POINTS as one cloud per second of scan at that second's last frame, downsampled to
+    the first point measured in each VOXEL (in frame order, so the same run shows the same points)."""
+    per_frame = run.points_per_frame
+    bounds = np.concatenate([[0], np.cumsum(per_frame)])
+    count = len(per_frame)
+    if bounds[-1] <= DISPLAYED_POINTS:
+        first = 0
+        while first < count:
+            last = int(np.searchsorted(bounds, bounds[first] + CHUNK, side="right")) - 1
+            last = min(max(last, first + 1), count)
+            yield np.arange(first, last), per_frame[first:last], run.cloud[bounds[first] : bounds[last]]
+            first = last
+        return
+    second = np.floor(run.trajectory.time / PART_KEYFRAME_S).astype(np.int64)
+    edges = [0, *(np.flatnonzero(np.diff(second)) + 1), count]
+    for first, last in itertools.pairwise(edges):
+        part = run.cloud[bounds[first] : bounds[last]]
+        if len(part):
+            voxel = np.floor(xyz(part) / VOXEL).astype(np.int64)
+            voxel -= voxel.min(axis=0)
+            size = voxel.max(axis=0) + 1
+            key = (voxel[:, 0] * size[1] + voxel[:, 1]) * size[2] + voxel[:, 2]
+            kept = part[np.sort(np.unique(key, return_index=True)[1])]
+            yield np.array([last - 1]), np.array([len(kept)]), kept
+
+
 def write_recording(path: Path, run: Run) -> None:
     """Write the recording of ``run`` to ``path`` (an .rrd file)."""
     rec = rr.RecordingStream("allscan_sim", recording_id=f"allscan-{run.job.name}")
@@ -164,7 +199,6 @@ def write_recording(path: Path, run: Run) -> None:
         return [rr.TimeColumn("frame", sequence=index), rr.TimeColumn("scan_time", duration=tr.time[index])]
 
     rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    rec.log("metrics", rr.TextDocument(report.markdown(run), media_type=rr.MediaType.MARKDOWN), static=True)
     _log_cell(rec, run)
     _log_path(rec, run)
     _log_scanner(rec, run, scanner)
@@ -172,36 +206,39 @@ def write_recording(path: Path, run: Run) -> None:
     _log_part(rec, run)
     _log_holes(rec, run)
     reach = deviation_range(run)
-    stride = max(1, -(-len(run.cloud) // DEVIATION_POINTS))  # every stride-th point in the layer
+    stride = max(1, -(-min(len(run.cloud), DISPLAYED_POINTS) // DEVIATION_POINTS))  # of the shown points
 
     # The cloud, frame by frame (the 3D view accumulates it up to the time cursor), sent in
     # batches of about a million points so that memory stays flat in the cloud's size.
-    per_frame = run.points_per_frame
-    bounds = np.concatenate([[0], np.cumsum(per_frame)])
-    first = 0
-    while first < count:
-        last = int(np.searchsorted(bounds, bounds[first] + CHUNK, side="right")) - 1
-        last = min(max(last, first + 1), count)
-        part = run.cloud[bounds[first] : bounds[last]]
+    shown_total = 0
+    for index, counts, part in _shown_cloud(run):
+        shown_total += len(part)
         rec.send_columns(
             f"{WORLD}/cloud",
-            indexes=times(frames[first:last]),
+            indexes=times(index),
             columns=rr.Points3D.columns(
                 positions=xyz(part).astype(np.float32),
                 colors=colormap(part["incidence_deg"], 0.0, np.degrees(scanner.max_incidence)),
-            ).partition(per_frame[first:last]),
+            ).partition(counts),
         )
-        shown = np.flatnonzero((np.arange(bounds[first], bounds[last]) % stride) == 0)
+        start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        shown = np.flatnonzero((np.arange(len(part)) + shown_total - len(part)) % stride == 0)
         some = part[shown]
         rec.send_columns(
             f"{WORLD}/deviation",
-            indexes=times(frames[first:last]),
+            indexes=times(index),
             columns=rr.Points3D.columns(
                 positions=xyz(some).astype(np.float32),
                 colors=colormap(some["deviation_mm"], -reach, reach, DIVERGING),
-            ).partition(np.bincount(np.asarray(some["frame"]) - first, minlength=last - first)),
+            ).partition(np.bincount(np.searchsorted(start, shown, side="right") - 1, minlength=len(index))),
         )
-        first = last
+    text = report.markdown(run)
+    if shown_total < len(run.cloud):
+        text += (
+            f"\n\n*The 3D view shows the cloud voxel-downsampled: one point per {VOXEL * 1e3:g} mm voxel per "
+            f"second of scan ({shown_total:,} of {len(run.cloud):,} points). `cloud.ply` has every point.*\n"
+        )
+    rec.log("metrics", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
     rec.log(f"{WORLD}/cloud", rr.Points3D.from_fields(radii=-2.0), static=True)  # 2 UI points
     rec.log(f"{WORLD}/deviation", rr.Points3D.from_fields(radii=-2.0), static=True)
 

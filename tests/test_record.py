@@ -206,3 +206,37 @@ def test_web_viewer_screenshot_is_not_blank(tmp_path):
     assert out.stat().st_size > 50_000
     pixels = int(result.stdout.rsplit(":", 1)[1].split()[0])
     assert pixels >= 4000
+
+
+def test_a_dense_cloud_is_shown_voxel_downsampled_once_a_second(tmp_path, monkeypatch):
+    """Beyond DISPLAYED_POINTS the 3D view gets one cloud per second of scan, one point per voxel
+    (each a point of the cloud), and the metrics text says so; cloud.ply keeps every point."""
+    from allscan_sim import pipeline, record
+    from allscan_sim.cloud import xyz
+    from allscan_sim.scenario import Scenario
+
+    monkeypatch.setattr(record, "DISPLAYED_POINTS", 10_000)
+    job = Scenario.load().with_values({"scanner.model": "coarse", "path.beta_max_deg": 15.0}).build()
+    run = pipeline.run(job, workdir=tmp_path, keep_hits=True)
+    path = tmp_path / "scan.rrd"
+    record.write_recording(path, run)
+    batches, text = [], ""
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path == "/world/cloud" and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            frames = batch.column("frame").to_numpy()
+            for frame, row in zip(frames, batch.column("Points3D:positions").to_pylist(), strict=True):
+                batches.append((int(frame), np.array(row, dtype=float).reshape(-1, 3)))
+        if chunk.entity_path == "/metrics":
+            text += str(chunk.to_record_batch().column("TextDocument:text").to_pylist())
+    seconds = np.floor(run.trajectory.time[[f for f, _ in batches]] / record.PART_KEYFRAME_S)
+    assert len(set(seconds)) == len(seconds) > 5  # one cloud per second of scan
+    shown = np.concatenate([p for _, p in batches])
+    assert 1000 < len(shown) < len(run.cloud)
+    for _, points in batches:  # one point per voxel in each second
+        voxels = np.floor(points / record.VOXEL + 1e-9)
+        assert len(np.unique(voxels, axis=0)) >= 0.99 * len(points)
+    cloud = xyz(run.cloud).astype(np.float32).astype(float)
+    found = {tuple(p) for p in cloud}
+    assert all(tuple(p) in found for p in shown.astype(np.float32).astype(float)[:2000])
+    assert "voxel-downsampled" in text and f"of {len(run.cloud):,} points" in text
