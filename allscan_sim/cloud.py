@@ -3,11 +3,15 @@ a memory map, and turned into ``cloud.ply`` by prefixing a PLY header.
 
 A scan never holds its cloud in Python objects or in one big in-memory array: each frame's
 points are appended as records, and everything that needs the cloud afterwards (metrics, the
-recording, the PLY file) reads the memory map, in chunks where it must touch every point.
+recording, the PLY file) reads the memory map, in chunks where it must touch every point. A pass
+over the chunks (``chunks``, ``field``) releases the map's pages after each chunk: a mapped page
+counts in the process's resident memory until it is released (it stays in the page cache), so
+a 100-million-point cloud (6 GB) would otherwise be all resident by the end of the first pass.
 """
 
 from __future__ import annotations
 
+import mmap
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -88,9 +92,29 @@ def open_cloud(path: Path, *, writable: bool = False) -> np.ndarray:
 
 
 def chunks(cloud: np.ndarray, size: int = CHUNK) -> Iterator[np.ndarray]:
-    """Consecutive slices of at most ``size`` records."""
+    """Consecutive slices of at most ``size`` records; a memory map's pages are released after
+    each (``release``), so the resident memory stays flat in the cloud's size."""
     for start in range(0, len(cloud), size):
         yield cloud[start : start + size]
+        release(cloud)
+
+
+def release(cloud: np.ndarray) -> None:
+    """Drop the pages of a memory-mapped cloud from this process's resident memory (no-op for an
+    in-memory array). They stay in the page cache, written ones included (the map is shared)."""
+    mapped = getattr(cloud, "_mmap", None)
+    if isinstance(mapped, mmap.mmap):
+        mapped.madvise(mmap.MADV_DONTNEED)
+
+
+def field(cloud: np.ndarray, name: str) -> np.ndarray:
+    """One field of every record (P,), gathered chunk by chunk (``chunks``: memory flat)."""
+    out = np.empty(len(cloud), dtype=cloud.dtype[name])
+    start = 0
+    for part in chunks(cloud):
+        out[start : start + len(part)] = part[name]
+        start += len(part)
+    return out
 
 
 def xyz(cloud: np.ndarray) -> np.ndarray:

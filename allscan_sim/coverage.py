@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .cloud import CHUNK, xyz
+from .cloud import chunks, xyz
 from .errors import SpecError
 from .surfaces import TargetCells
 
@@ -220,8 +220,7 @@ class Sampler:
 
     def mark_cloud(self, cloud: np.ndarray) -> None:
         """Mark the samples the qualified points of ``cloud`` (records, frame order) sample."""
-        for start in range(0, len(cloud), CHUNK):
-            chunk = cloud[start : start + CHUNK]
+        for chunk in chunks(cloud):
             good = np.asarray(chunk["quality"]) == 0
             self.mark(xyz(chunk)[good], np.asarray(chunk["frame"])[good])
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cloud import CHUNK, xyz
+from .cloud import chunks, field, xyz
 from .surfaces import Surface
 
 
@@ -38,9 +38,8 @@ class Deviation:
     predicted_sigma_rms_mm: float | None
 
 
-def _chunk(cloud: np.ndarray, start: int, surface: Surface, tolerance: float) -> tuple[float, ...]:
+def _chunk(chunk: np.ndarray, surface: Surface, tolerance: float) -> tuple[float, ...]:
     """Fill in one chunk's deviations; its sums (distance, squares, predicted sigma², within, min, max)."""
-    chunk = cloud[start : start + CHUNK]
     distance = surface.signed_distance(xyz(chunk), np.asarray(chunk["face"]))
     chunk["deviation_mm"] = distance * 1e3
     sigma = np.asarray(chunk["sigma_mm"], dtype=float)
@@ -61,11 +60,11 @@ def annotate(cloud: np.ndarray, surface: Surface, *, tolerance: float) -> Deviat
     n = len(cloud)
     if n == 0:
         return Deviation(0, None, None, None, None, None, None, None, tolerance * 1e3, 0.0, None)
-    parts = [_chunk(cloud, start, surface, tolerance) for start in range(0, n, CHUNK)]
+    parts = [_chunk(chunk, surface, tolerance) for chunk in chunks(cloud)]
     total, squares, predicted, within = (sum(p[i] for p in parts) for i in range(4))
     low, high = min(p[4] for p in parts), max(p[5] for p in parts)
     mean = total / n
-    p5, p95 = np.percentile(np.asarray(cloud["deviation_mm"]), [5, 95])
+    p5, p95 = np.percentile(field(cloud, "deviation_mm"), [5, 95])
     return Deviation(
         points=n,
         mean_mm=mean * 1e3,

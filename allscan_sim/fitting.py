@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cloud import chunks, xyz
+from .cloud import CHUNK, chunks, xyz
 
 EXCLUDED = 0.003  # share of the points with the largest |residual| left out of the trimmed fit
 
@@ -69,21 +69,37 @@ def sphere_fits(
     full = SphereFit(center, radius, *_summary(residual), len(cloud), *nominal)
     keep = _kept(residual, exclude)
     center, radius = fit_sphere(cloud, keep=keep, start=(center, radius))
-    residual = radial_residual_values(cloud, center, radius)[keep]
-    return SphereFits(full, SphereFit(center, radius, *_summary(residual), int(keep.sum()), *nominal))
+    residual = radial_residual_values(cloud, center, radius)
+    return SphereFits(full, SphereFit(center, radius, *_summary(residual, keep), int(keep.sum()), *nominal))
 
 
-def _summary(residual: np.ndarray) -> tuple[float, float, float]:
-    r = residual.astype(np.float64)
-    return float(r.min()), float(r.max()), float(np.sqrt(np.mean(r * r)))
+def _summary(residual: np.ndarray, keep: np.ndarray | None = None) -> tuple[float, float, float]:
+    """(min, max, rms) of ``residual`` (P,) where ``keep`` (all if None), in chunks of float64."""
+    low, high, squares, count = np.inf, -np.inf, 0.0, 0
+    for start in range(0, len(residual), CHUNK):
+        r = residual[start : start + CHUNK].astype(np.float64)
+        if keep is not None:
+            r = r[keep[start : start + CHUNK]]
+        if len(r):
+            low, high = min(low, float(r.min())), max(high, float(r.max()))
+            squares, count = squares + float(np.dot(r, r)), count + len(r)
+    return low, high, float(np.sqrt(squares / count))
 
 
 def _kept(residual: np.ndarray, exclude: float) -> np.ndarray:
-    """(P,) bool: all but the floor(exclude * P) records of largest |residual|."""
-    drop = int(np.floor(exclude * len(residual)))
-    keep = np.ones(len(residual), dtype=bool)
-    if drop:
-        keep[np.argpartition(np.abs(residual), len(residual) - drop)[len(residual) - drop :]] = False
+    """(P,) bool: all but the floor(exclude * P) records of largest |residual| (of equal ones at
+    the cut, the last dropped). A partition of one float32 copy finds the cut: no index array."""
+    count = len(residual)
+    drop = int(np.floor(exclude * count))
+    if not drop:
+        return np.ones(count, dtype=bool)
+    size = np.abs(residual)
+    size.partition(count - drop)
+    cut = size[count - drop]  # the smallest |residual| dropped
+    np.abs(residual, out=size)
+    keep = size < cut
+    ties = np.flatnonzero(size == cut)
+    keep[ties[: count - drop - int(keep.sum())]] = True
     return keep
 
 

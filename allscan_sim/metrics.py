@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from . import motion
-from .cloud import CHUNK, xyz
+from .cloud import CHUNK, chunks, field, xyz
 from .coverage import COVERED, CoverageRule, Holes, Samples
 from .deviation import Deviation
 from .fitting import SphereFits
@@ -55,8 +55,8 @@ NEAREST_WAYPOINTS = 3  # waypoints named with each hole
 def locate_cloud(target: TargetCells, cloud: np.ndarray) -> np.ndarray:
     """The target cell of every record (P,) int32, -1 outside the target (in chunks)."""
     out = np.empty(len(cloud), dtype=np.int32)
-    for start in range(0, len(cloud), CHUNK):
-        out[start : start + CHUNK] = target.locate(xyz(cloud[start : start + CHUNK]))
+    for start, chunk in zip(range(0, len(cloud), CHUNK), chunks(cloud), strict=True):
+        out[start : start + len(chunk)] = target.locate(xyz(chunk))
     return out
 
 
@@ -338,7 +338,8 @@ def compute(
     which are ``sampled``, the ``holes``, the points per ``quality.Exclusion`` code
     (``exclusions``), the ``deviation``, the waypoints and what became of them, the trajectory
     and its frames' scans. ``wall_time`` holds the simulation's stage times (s) and their ``total``."""
-    qualified = np.asarray(cloud["quality"]) == 0
+    qualified = field(cloud, "quality") == 0
+    standoff = field(cloud, "standoff_error_mm")
     counts = cell_counts(target, point_cells[qualified])
     covered = samples.cell_fraction(sampled, target.centers) >= COVERED
     density = counts[covered] / (target.areas[covered] * 1e6)  # qualified points per mm²
@@ -426,10 +427,10 @@ def compute(
         left_out_frames={s.name.lower(): int(np.sum(tr.skip == s)) for s in Skip if s != Skip.NONE},
         rays_cast=scans.rays_cast,
         rejected=scans.rejected_by_reason,
-        incidence_deg=Stats.of(np.asarray(cloud["incidence_deg"])),
+        incidence_deg=Stats.of(field(cloud, "incidence_deg")),
         standoff_error_mm=StandoffError(
-            **dataclasses.asdict(Stats.of(np.abs(np.asarray(cloud["standoff_error_mm"])))),
-            mean_signed=float(cloud["standoff_error_mm"].mean(dtype=np.float64)) if len(cloud) else None,
+            **dataclasses.asdict(Stats.of(np.abs(standoff))),
+            mean_signed=float(standoff.mean(dtype=np.float64)) if len(cloud) else None,
         ),
         waypoints=WaypointCounts(
             total=len(status),

@@ -23,7 +23,7 @@ import numpy as np
 
 from . import junit, picture, report
 from .acceptance import AcceptanceResult
-from .cloud import CHUNK, write_ply
+from .cloud import CHUNK, chunks, field, write_ply
 from .errors import AllscanError
 from .pipeline import Run
 from .planning import WAYPOINT_STATUSES
@@ -185,12 +185,12 @@ def write_cells_csv(path: Path, run: Run) -> None:
     cells = run.point_cells
     inside = cells >= 0
     points = np.bincount(cells[inside], minlength=m)
-    good = inside & (np.asarray(cloud["quality"]) == 0)
+    good = inside & (field(cloud, "quality") == 0)
     qualified = np.bincount(cells[good], minlength=m)
     total, squares = np.zeros(m), np.zeros(m)
-    for start in range(0, len(cloud), CHUNK):  # the deviations in chunks (memory flat)
+    for start, chunk in zip(range(0, len(cloud), CHUNK), chunks(cloud), strict=True):  # memory flat
         c = cells[start : start + CHUNK]
-        d = np.asarray(cloud["deviation_mm"][start : start + CHUNK], dtype=float)[c >= 0]
+        d = np.asarray(chunk["deviation_mm"], dtype=float)[c >= 0]
         total += np.bincount(c[c >= 0], d, minlength=m)
         squares += np.bincount(c[c >= 0], d * d, minlength=m)
     has = points > 0

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cloud import field
 from .pipeline import Run
 from .planning import WaypointStatus
 
@@ -102,7 +103,7 @@ def colormap(values: np.ndarray, low: float, high: float, anchors: np.ndarray) -
 def cell_density(run: Run) -> np.ndarray:
     """Qualified points per mm² of each target cell (M,)."""
     target = run.job.target
-    good = run.point_cells[(np.asarray(run.cloud["quality"]) == 0) & (run.point_cells >= 0)]
+    good = run.point_cells[(field(run.cloud, "quality") == 0) & (run.point_cells >= 0)]
     return np.bincount(good, minlength=len(target)) / (target.areas * 1e6)
 
 

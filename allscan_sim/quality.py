@@ -20,7 +20,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from .cloud import CHUNK
+from .cloud import chunks
 from .errors import SpecError
 from .scanner import LaserLineScanner
 
@@ -81,8 +81,7 @@ class QualityLimits:
         """Fill in the ``sigma_mm`` and ``quality`` fields of ``cloud`` (records, writable), in
         chunks; returns the points per ``Exclusion`` code (len(Exclusion),)."""
         counts = np.zeros(len(Exclusion), dtype=np.int64)
-        for start in range(0, len(cloud), CHUNK):
-            chunk = cloud[start : start + CHUNK]
+        for chunk in chunks(cloud):
             sigma, code = self.classify(chunk, scanner)
             chunk["sigma_mm"] = sigma * 1e3
             chunk["quality"] = code

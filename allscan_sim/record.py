@@ -51,7 +51,7 @@ from rerun_loader_mjcf import MJCFLogger
 
 from . import report, transforms
 from .acceptance import AcceptanceResult
-from .cloud import CHUNK, xyz
+from .cloud import CHUNK, field, release, xyz
 from .metrics import cell_counts
 from .pipeline import Run
 from .planning import WAYPOINT_STATUSES
@@ -172,6 +172,7 @@ def _shown_cloud(run: Run) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]
             last = int(np.searchsorted(bounds, bounds[first] + CHUNK, side="right")) - 1
             last = min(max(last, first + 1), count)
             yield np.arange(first, last), per_frame[first:last], run.cloud[bounds[first] : bounds[last]]
+            release(run.cloud)
             first = last
         return
     second = np.floor(run.trajectory.time / PART_KEYFRAME_S).astype(np.int64)
@@ -184,6 +185,7 @@ def _shown_cloud(run: Run) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]
             size = voxel.max(axis=0) + 1
             key = (voxel[:, 0] * size[1] + voxel[:, 1]) * size[2] + voxel[:, 2]
             kept = part[np.sort(np.unique(key, return_index=True)[1])]
+            release(run.cloud)
             yield np.array([last - 1]), np.array([len(kept)]), kept
 
 
@@ -411,7 +413,7 @@ def _log_part(rec: rr.RecordingStream, run: Run) -> None:
     mesh = part_mesh(run)
     target, tr, samples = run.job.target, run.trajectory, run.job.samples
     cell_of_vertex = target.locate(mesh.vertices)
-    counts = cell_counts(target, run.point_cells[np.asarray(run.cloud["quality"]) == 0])
+    counts = cell_counts(target, run.point_cells[field(run.cloud, "quality") == 0])
     density = counts / (target.areas * 1e6)
     covered_final = run.cell_fraction > 0
     low, high = np.percentile(density[covered_final], [5, 95]) if covered_final.any() else (0.0, 1.0)
