@@ -886,6 +886,266 @@ def bench_evaluation(millions: int, repeat: int) -> str:
     )
 
 
+# -- issue 15: faster than real time at the real measurement rate ---------------------------
+
+FIRST_FRAME_PROBE = """
+import os, sys, time
+t0 = time.perf_counter()
+import allscan_sim.cli as cli
+from allscan_sim import raycast
+def first_frame(self, frame_index):
+    print(time.perf_counter() - t0, flush=True)
+    os._exit(0)
+raycast.RayCaster.scan = first_frame
+cli.main(["run", *sys.argv[1:], "--quiet", "--no-rrd"])
+"""
+
+
+def measure_process(scenario_text: str, *args: str, files: dict[str, bytes] | None = None) -> dict:
+    """A whole `allscan run` process on ``scenario_text``: wall s, peak memory MB, its metrics and
+    the sizes (MB) of scan.rrd and cloud.ply."""
+    import json
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, content in (files or {}).items():
+            (Path(tmp) / name).write_bytes(content)
+        (Path(tmp) / "s.toml").write_text(scenario_text)
+        command = ["run", f"{tmp}/s.toml", "--out", f"{tmp}/out", "--quiet", *args]
+        start = time.perf_counter()
+        result = subprocess.run(
+            [sys.executable, "-c", PEAK_MEMORY_WRAPPER, f"{tmp}/peak", *command], check=False
+        )
+        wall = time.perf_counter() - start
+        if result.returncode not in (0, 1):
+            raise RuntimeError(f"allscan {' '.join(command)} failed")
+        out = Path(tmp) / "out"
+        rrd = out / "scan.rrd"
+        return {
+            "wall": wall,
+            "peak_mb": int((Path(tmp) / "peak").read_text()) / 1024,
+            "metrics": json.loads((out / "metrics.json").read_text())["metrics"],
+            "rrd_mb": rrd.stat().st_size / 1e6 if rrd.exists() else 0.0,
+            "ply_mb": (out / "cloud.ply").stat().st_size / 1e6,
+        }
+
+
+def scenario_text(model: str, values: dict | None = None) -> str:
+    """The default scenario with ``scanner.model`` = ``model`` and the dotted keys ``values`` set."""
+    from allscan_sim import config
+    from allscan_sim.scenario import Scenario
+
+    return config.to_toml(Scenario.load().with_values({"scanner.model": model, **(values or {})}).data)
+
+
+def mesh_part_text(model: str, faces: int) -> tuple[str, dict[str, bytes]]:
+    """The default sphere as a mesh of about ``faces`` triangles (a UV sphere), scanned in a raster
+    from above by ``model``: (scenario text, its files)."""
+    rows = int(np.sqrt(faces / 2))
+    mesh = trimesh.creation.uv_sphere(radius=SPHERE_RADIUS * 1e3, count=[rows, rows])
+    text = (
+        '[component]\ntype = "mesh"\npath = "sphere.stl"\nunit = "mm"\n'
+        "pose = { position_mm = [1800.0, 0.0, 0.0], wpr_deg = [0.0, 0.0, 0.0] }\n"
+        '[path]\nstrategy = "raster"\n'
+        f'[scanner]\nmodel = "{model}"\n'
+        "[target]\nfacing = [0.0, 0.0, 1.0]\nfacing_max_deg = 40.0\nmax_gap_mm = 5.0\n"
+    )
+    return text, {"sphere.stl": mesh.export(file_type="stl"), "faces": str(len(mesh.faces)).encode()}
+
+
+def ray_stage(text: str, files: dict[str, bytes], frame_count: int, repeat: int) -> dict:
+    """The ray stage of ``frame_count`` frames of a scan (laser fans, and the witness rays from both
+    cameras to every laser hit on the part): this package's casts against the whole cell, and the
+    same rays through Embree (embreex, one call) and Open3D (``RaycastingScene``, all threads)
+    against the part's triangles. Seconds each (best of ``repeat``) and the ray count."""
+    from allscan_sim import pipeline
+    from allscan_sim.raycast import RayCaster
+    from allscan_sim.scenario import Scenario
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, content in files.items():
+            (Path(tmp) / name).write_bytes(content)
+        (Path(tmp) / "s.toml").write_text(text)
+        plan = pipeline.plan(Scenario.load(Path(tmp) / "s.toml").build())
+    cell, trajectory, scanner = plan.workcell, plan.trajectory, plan.job.scanner
+    caster = RayCaster(cell, scanner)
+    frames = np.flatnonzero(trajectory.scanning & trajectory.reachable)
+    frames = frames[np.linspace(0, len(frames) - 1, frame_count).astype(int)]
+    poses, origins, directions = [], [], []
+    for f in frames:  # the rays, as the scan casts them
+        cell.set_joints(trajectory.q[f])
+        pose = cell.site_pose("scanner")
+        fan = scanner.fan_in_scanner() @ pose[:3, :3].T
+        dist, geomid, normal, _ = caster._first_hits(pose[:3, 3], fan)
+        on = caster.is_part[geomid]
+        hits, cameras = (
+            pose[:3, 3] + dist[on, None] * fan[on],
+            pose[:3, 3] + scanner.camera_offsets() @ pose[:3, :3].T,
+        )
+        poses.append((trajectory.q[f], pose, fan, hits, normal[on], cameras))
+        origins += [
+            np.broadcast_to(pose[:3, 3], fan.shape),
+            *(np.broadcast_to(c, hits.shape) for c in cameras),
+        ]
+        directions += [fan, *((hits - c) / np.linalg.norm(hits - c, axis=1, keepdims=True) for c in cameras)]
+    o, d = np.concatenate(origins).astype(np.float32), np.concatenate(directions).astype(np.float32)
+
+    def ours() -> None:
+        for q, pose, fan, hits, normals, cameras in poses:
+            cell.set_joints(q)
+            caster._first_hits(pose[:3, 3], fan)
+            for camera in cameras:
+                caster._visible_from(camera, hits, normals)
+
+    out = {"rays": len(o), "ours": best_time(ours, repeat, warm_up=True)}
+    vertices, faces = (
+        (np.asarray(a) for a in cell.part.ray_mesh()[:2]) if cell.part.ray_mesh() else (None, None)
+    )
+    if vertices is None:
+        mesh = sphere_mesh(6)
+        vertices, faces = mesh.vertices, mesh.faces
+    out["faces"] = len(faces)
+    from embreex import rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+
+    scene = rtcore_scene.EmbreeScene()
+    TriangleMesh(scene=scene, vertices=vertices.astype(np.float32), indices=faces.astype(np.int32))
+    out["embree"] = best_time(lambda: scene.run(o, d, output=1), repeat, warm_up=True)
+    try:
+        import open3d as o3d
+    except ImportError:
+        out["open3d"] = None
+    else:
+        o3d_scene = o3d.t.geometry.RaycastingScene()
+        o3d_scene.add_triangles(
+            o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32))
+        )
+        tensor = o3d.core.Tensor(np.c_[o, d])
+        out["open3d"] = best_time(lambda: o3d_scene.cast_rays(tensor), repeat, warm_up=True)
+    return out
+
+
+def bench_targets(size: int, repeat: int) -> str:
+    """Issue 15's targets, each with its verdict, measured in one run: the 750-class preset's
+    real-time factor on the default sphere and on a 100 000-face mesh (whole processes), the
+    peak memory of a 100-million-point scan, the recording of a dense scan, the start-up before
+    the first frame, the ray stage against Embree and Open3D on the same rays; the coarse and
+    default presets' factors for reference."""
+    dense = "metrascan_750" if size else "coarse"
+    quick = {} if size else {"path.beta_max_deg": 15.0, "target.beta_max_deg": 15.0}
+    rows, notes = [], []
+
+    def verdict(name: str, value: str, ratio: float, ok: bool) -> None:
+        rows.append(f"| {name} | {value} | {ratio:.2f} | {'met' if ok else '**not met**'} |")
+
+    # Start-up: process start to the first frame's cast (imports, scenario, cell, plan).
+    with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "s.toml").write_text(scenario_text(dense, quick))
+        starts = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            subprocess.run(
+                [sys.executable, "-c", FIRST_FRAME_PROBE, f"{tmp}/s.toml", "--out", f"{tmp}/o{len(starts)}"],
+                check=True, capture_output=True,
+            )  # fmt: skip
+            starts.append(time.perf_counter() - t0)
+    start = min(starts)
+    verdict("start-up of `allscan run` before the first frame (s)", f"{start:.3f}", start / 0.5, start < 0.5)
+
+    sphere = measure_process(scenario_text(dense, quick))
+    m = sphere["metrics"]
+    factor = m["total_time_s"] / sphere["wall"]
+    verdict(
+        f"{dense} on the default sphere: real-time factor, whole process",
+        f"{factor:.2f}",
+        factor / 10,
+        factor >= 10,
+    )
+    notes.append(
+        f"- {dense} on the default sphere: {m['points']:,} points, {m['frames']:,} frames, "
+        f"{m['total_time_s']:.1f} s "
+        f"scanned in {sphere['wall']:.1f} s (rays {m['wall_time_s']['rays']:.1f} s, metrics "
+        f"{m['wall_time_s']['metrics']:.1f} s, writing {m['wall_time_s'].get('writing', 0.0):.1f} s), "
+        f"peak {sphere['peak_mb']:,.0f} MB, cloud.ply {sphere['ply_mb']:,.0f} MB."
+    )
+    verdict(
+        "recording of that scan (MB)",
+        f"{sphere['rrd_mb']:.1f}",
+        sphere["rrd_mb"] / 100,
+        sphere["rrd_mb"] < 100,
+    )
+
+    text, files = mesh_part_text(dense, 100_000 if size else 5_000)
+    faces = int(files.pop("faces"))
+    mesh = measure_process(text, files=files)
+    m = mesh["metrics"]
+    factor = m["total_time_s"] / mesh["wall"]
+    verdict(
+        f"{dense} on a {faces:,}-face mesh part: real-time factor, whole process",
+        f"{factor:.2f}",
+        factor / 3,
+        factor >= 3,
+    )
+    notes.append(
+        f"- {dense} on the {faces:,}-face mesh: {m['points']:,} points in {mesh['wall']:.1f} s (rays "
+        f"{m['wall_time_s']['rays']:.1f} s, metrics {m['wall_time_s']['metrics']:.1f} s), "
+        f"peak {mesh['peak_mb']:,.0f} MB."
+    )
+
+    # 100 million points: the dense preset at four times its frame rate (the frames four times closer).
+    rate = 4 * 5.399 if size else 30.0
+    big = measure_process(scenario_text(dense, {"scanner.frame_rate_hz": rate, **quick}), "--no-rrd")
+    m = big["metrics"]
+    verdict(
+        f"peak memory of a {m['points'] / 1e6:.0f} M-point scan (MB)",
+        f"{big['peak_mb']:,.0f}",
+        big["peak_mb"] / 2000,
+        big["peak_mb"] < 2000,
+    )
+    notes.append(
+        f"- {m['points']:,} points ({dense} at {rate:g} Hz, no recording): {big['wall']:.1f} s, "
+        f"cloud.ply {big['ply_mb']:,.0f} MB."
+    )
+
+    for label, (scene_text, scene_files) in {
+        "primitive sphere": (scenario_text(dense, quick), {}),
+        f"{faces:,}-face mesh": (text, files),
+    }.items():
+        r = ray_stage(scene_text, scene_files, 12 if size else 2, repeat)
+        peers = {k: r[k] for k in ("embree", "open3d") if r[k]}
+        best = min(peers, key=peers.get)
+        ratio = r["ours"] / peers[best]
+        verdict(
+            f"ray stage, {label}: ours / best peer ({best}) on {r['rays']:,} rays",
+            f"{r['ours']:.3f} s / {peers[best]:.3f} s",
+            ratio,
+            ratio <= 2,
+        )
+        rates = ", ".join(f"{k} {r['rays'] / v / 1e6:.2f}" for k, v in {"ours": r["ours"], **peers}.items())
+        notes.append(f"- rays, {label} (peers on its {r['faces']:,} triangles): M rays/s {rates}.")
+
+    for model in ("coarse", "metrascan_r"):
+        run = measure_process(scenario_text(model))
+        m = run["metrics"]
+        notes.append(
+            f"- {model} on the default sphere (whole process, with its recording): real-time factor "
+            f"{m['total_time_s'] / run['wall']:.1f} ({m['total_time_s']:.1f} s in {run['wall']:.1f} s, "
+            f"{m['points']:,} points)."
+        )
+    return "\n".join(
+        [
+            "## Faster than real time at the real measurement rate (issue 15)\n",
+            "Ratio: the measured value over the target (for a real-time factor, its share of the target; "
+            "for the ray stage, our time over the best peer's on the same rays).\n",
+            "| target | measured | ratio | verdict |",
+            "|---|---|---|---|",
+            *rows,
+            "",
+            *notes,
+            "",
+        ]
+    )
+
+
 SECTIONS: dict[str, Callable[[int, int], str]] = {
     "startup": bench_startup,
     "kinematics": bench_kinematics,
@@ -897,6 +1157,7 @@ SECTIONS: dict[str, Callable[[int, int], str]] = {
     "presets": bench_presets,
     "motion": bench_motion,
     "evaluation": bench_evaluation,
+    "targets": bench_targets,
 }
 FULL_SIZES = {
     "startup": 0,
@@ -909,6 +1170,7 @@ FULL_SIZES = {
     "presets": 1,
     "motion": 0,
     "evaluation": 10,
+    "targets": 1,
 }
 QUICK_SIZES = {
     "startup": 0,
@@ -921,6 +1183,7 @@ QUICK_SIZES = {
     "presets": 0,
     "motion": 0,
     "evaluation": 0,
+    "targets": 0,
 }
 
 
