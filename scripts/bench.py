@@ -72,6 +72,23 @@ Measured with cProfile / line_profiler on the default scenario (numbers from thi
   k-d tree, and only the unsampled samples in the voxels (2 gaps wide) around the block's
   points query it, and only the points near those samples go into the tree; 10 M points mark
   330 k samples in 2.5 s.
+- **The ray stage (issue 15), profiled with cProfile and line_profiler on 20 frames of the
+  750-class preset on the default sphere:** before, a frame of 88 914 laser rays cost about
+  160 ms of which the casts (laser fan and both cameras' witness rays through `mj_multiRay`)
+  were about 90 ms and two `(N, 3) @ (3, 3)` products 32 and 36 ms (OpenBLAS on the loaded 2
+  cores; `(R @ X.T).T` gives the same bits in 0.2 ms). The sphere is now intersected in numpy
+  with MuJoCo's own arithmetic (bit-identical distances and normals) and MuJoCo casts only the
+  ~0.1 % of rays an occluder's bounding sphere or plane can reach; what is left is numpy's own
+  per-ray work (selects, gathers, the error model's draws): about 45 ms of CPU a frame.
+- **`np.einsum` is not layout-blind:** `einsum("ij,ij->i")` on F-ordered copies of the same
+  arrays gave different last bits than on C-ordered ones (26,748 of 88,914 rows here), and an
+  explicit `x0*y0 + x1*y1 + x2*y2` differs too; so the fast path keeps every einsum that feeds
+  a point on arrays of the old layout, which keeps the clouds byte-identical.
+- **Threads over frames do not pay here:** two threads, each with its own `MjData` and caster,
+  scanned 40 frames of the 750 in 0.83× the time of one (the 2 cores are shared).
+- **Mapped pages count as resident memory:** a 26.6 M-point scan peaked at 2.4 GB, 1.6 GB of it
+  the cloud's memory map after the first full pass; releasing the pages after each chunk
+  (`cloud.chunks`) keeps the resident memory flat in the cloud's size.
 - **Subdividing a sliver mesh explodes:** the hub's 2 560 faces became 369 k at edges ≤ cell/3;
   cell/2 halves the target set-up (1.7 s → 0.8 s) at the same cell quality.
 """
@@ -937,9 +954,9 @@ def scenario_text(model: str, values: dict | None = None) -> str:
     return config.to_toml(Scenario.load().with_values({"scanner.model": model, **(values or {})}).data)
 
 
-def mesh_part_text(model: str, faces: int) -> tuple[str, dict[str, bytes]]:
-    """The default sphere as a mesh of about ``faces`` triangles (a UV sphere), scanned in a raster
-    from above by ``model``: (scenario text, its files)."""
+def mesh_part_text(model: str, faces: int, facing_max_deg: float = 40.0) -> tuple[str, dict[str, bytes]]:
+    """The default sphere as a mesh of about ``faces`` triangles (a UV sphere), its cap within
+    ``facing_max_deg`` of +z scanned in a raster from above by ``model``: (scenario text, files)."""
     rows = int(np.sqrt(faces / 2))
     mesh = trimesh.creation.uv_sphere(radius=SPHERE_RADIUS * 1e3, count=[rows, rows])
     text = (
@@ -947,7 +964,7 @@ def mesh_part_text(model: str, faces: int) -> tuple[str, dict[str, bytes]]:
         "pose = { position_mm = [1800.0, 0.0, 0.0], wpr_deg = [0.0, 0.0, 0.0] }\n"
         '[path]\nstrategy = "raster"\n'
         f'[scanner]\nmodel = "{model}"\n'
-        "[target]\nfacing = [0.0, 0.0, 1.0]\nfacing_max_deg = 40.0\nmax_gap_mm = 5.0\n"
+        f"[target]\nfacing = [0.0, 0.0, 1.0]\nfacing_max_deg = {facing_max_deg}\nmax_gap_mm = 5.0\n"
     )
     return text, {"sphere.stl": mesh.export(file_type="stl"), "faces": str(len(mesh.faces)).encode()}
 
@@ -1036,6 +1053,7 @@ def bench_targets(size: int, repeat: int) -> str:
 
     def verdict(name: str, value: str, ratio: float, ok: bool) -> None:
         rows.append(f"| {name} | {value} | {ratio:.2f} | {'met' if ok else '**not met**'} |")
+        print(rows[-1], *notes[-1:], file=sys.stderr, flush=True)  # partial results as they come
 
     # Start-up: process start to the first frame's cast (imports, scenario, cell, plan).
     with tempfile.TemporaryDirectory() as tmp:
@@ -1074,7 +1092,7 @@ def bench_targets(size: int, repeat: int) -> str:
         sphere["rrd_mb"] < 100,
     )
 
-    text, files = mesh_part_text(dense, 100_000 if size else 5_000)
+    text, files = mesh_part_text(dense, 100_000 if size else 5_000, 40.0 if size else 10.0)
     faces = int(files.pop("faces"))
     mesh = measure_process(text, files=files)
     m = mesh["metrics"]
@@ -1093,7 +1111,12 @@ def bench_targets(size: int, repeat: int) -> str:
 
     # 100 million points: the dense preset at four times its frame rate (the frames four times closer).
     rate = 4 * 5.399 if size else 30.0
-    big = measure_process(scenario_text(dense, {"scanner.frame_rate_hz": rate, **quick}), "--no-rrd")
+    big = measure_process(
+        scenario_text(dense, {"scanner.frame_rate_hz": rate, **quick}),
+        "--no-rrd",
+        "--max-points",
+        "200000000",
+    )
     m = big["metrics"]
     verdict(
         f"peak memory of a {m['points'] / 1e6:.0f} M-point scan (MB)",
