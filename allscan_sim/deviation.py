@@ -64,7 +64,7 @@ def annotate(cloud: np.ndarray, surface: Surface, *, tolerance: float) -> Deviat
     total, squares, predicted, within = (sum(p[i] for p in parts) for i in range(4))
     low, high = min(p[4] for p in parts), max(p[5] for p in parts)
     mean = total / n
-    p5, p95 = np.percentile(field(cloud, "deviation_mm"), [5, 95])
+    p5, p95 = np.percentile(field(cloud, "deviation_mm"), [5, 95], overwrite_input=True)
     return Deviation(
         points=n,
         mean_mm=mean * 1e3,

@@ -75,11 +75,12 @@ class Stats:
 
     @classmethod
     def of(cls, values: np.ndarray) -> Stats:
+        """The statistics of ``values`` (P,), which it reorders (the percentile partitions them in
+        place: no copy of a 100 M-point field)."""
         if len(values) == 0:
             return cls(None, None, None)
-        return cls(
-            float(values.mean(dtype=np.float64)), float(np.percentile(values, 95)), float(values.max())
-        )
+        mean, top = float(values.mean(dtype=np.float64)), float(values.max())
+        return cls(mean, float(np.percentile(values, 95, overwrite_input=True)), top)
 
 
 @dataclass(frozen=True)
@@ -340,6 +341,7 @@ def compute(
     and its frames' scans. ``wall_time`` holds the simulation's stage times (s) and their ``total``."""
     qualified = field(cloud, "quality") == 0
     standoff = field(cloud, "standoff_error_mm")
+    mean_signed = float(standoff.mean(dtype=np.float64)) if len(cloud) else None
     counts = cell_counts(target, point_cells[qualified])
     covered = samples.cell_fraction(sampled, target.centers) >= COVERED
     density = counts[covered] / (target.areas[covered] * 1e6)  # qualified points per mm²
@@ -429,8 +431,8 @@ def compute(
         rejected=scans.rejected_by_reason,
         incidence_deg=Stats.of(field(cloud, "incidence_deg")),
         standoff_error_mm=StandoffError(
-            **dataclasses.asdict(Stats.of(np.abs(standoff))),
-            mean_signed=float(standoff.mean(dtype=np.float64)) if len(cloud) else None,
+            mean_signed=mean_signed,
+            **dataclasses.asdict(Stats.of(np.abs(standoff, out=standoff))),
         ),
         waypoints=WaypointCounts(
             total=len(status),

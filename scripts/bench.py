@@ -957,7 +957,7 @@ def scenario_text(model: str, values: dict | None = None) -> str:
 def mesh_part_text(model: str, faces: int, facing_max_deg: float = 40.0) -> tuple[str, dict[str, bytes]]:
     """The default sphere as a mesh of about ``faces`` triangles (a UV sphere), its cap within
     ``facing_max_deg`` of +z scanned in a raster from above by ``model``: (scenario text, files)."""
-    rows = int(np.sqrt(faces / 2))
+    rows = int(np.ceil(np.sqrt(faces / 4))) + 1  # a UV sphere of r rows has about 4 r² faces
     mesh = trimesh.creation.uv_sphere(radius=SPHERE_RADIUS * 1e3, count=[rows, rows])
     text = (
         '[component]\ntype = "mesh"\npath = "sphere.stl"\nunit = "mm"\n'
