@@ -1146,8 +1146,8 @@ def bench_targets(size: int, repeat: int) -> str:
         rates = ", ".join(f"{k} {r['rays'] / v / 1e6:.2f}" for k, v in {"ours": r["ours"], **peers}.items())
         notes.append(f"- rays, {label} (peers on its {r['faces']:,} triangles): M rays/s {rates}.")
 
-    for model in ("coarse", "metrascan_r"):
-        run = measure_process(scenario_text(model))
+    for model in ("coarse", "metrascan_r") if size else ("coarse",):
+        run = measure_process(scenario_text(model, quick))
         m = run["metrics"]
         notes.append(
             f"- {model} on the default sphere (whole process, with its recording): real-time factor "
