@@ -54,7 +54,10 @@ def test_mesh_distances_equal_the_nearest_triangle_by_brute_force():
 
 
 def noise_free(name: str) -> pipeline.Run:
-    scenario = Scenario.load(SCENARIOS / f"{name}.toml").with_values({"scanner.noise_mm": 0.0})
+    scenario = Scenario.load(SCENARIOS / f"{name}.toml").with_values(
+        {"scanner.noise_mm": 0.0, "scanner.noise_floor_mm": 0.0, "scanner.tracker_error_mm": 0.0,
+         "scanner.tracker_jitter_mm": 0.0}
+    )  # fmt: skip
     return pipeline.run(scenario.build())
 
 
