@@ -68,6 +68,7 @@ def sphere_fits(
     residual = radial_residual_values(cloud, center, radius)
     full = SphereFit(center, radius, *_summary(residual), len(cloud), *nominal)
     keep = _kept(residual, exclude)
+    del residual  # 4 bytes a point: not held while the next is made
     center, radius = fit_sphere(cloud, keep=keep, start=(center, radius))
     residual = radial_residual_values(cloud, center, radius)
     return SphereFits(full, SphereFit(center, radius, *_summary(residual, keep), int(keep.sum()), *nominal))

@@ -339,10 +339,13 @@ def compute(
     which are ``sampled``, the ``holes``, the points per ``quality.Exclusion`` code
     (``exclusions``), the ``deviation``, the waypoints and what became of them, the trajectory
     and its frames' scans. ``wall_time`` holds the simulation's stage times (s) and their ``total``."""
-    qualified = field(cloud, "quality") == 0
+    # The per-point fields first, one at a time, so that none is held during the form fit.
     standoff = field(cloud, "standoff_error_mm")
     mean_signed = float(standoff.mean(dtype=np.float64)) if len(cloud) else None
-    counts = cell_counts(target, point_cells[qualified])
+    standoff_stats = Stats.of(np.abs(standoff, out=standoff))
+    del standoff
+    incidence_stats = Stats.of(field(cloud, "incidence_deg"))
+    counts = cell_counts(target, point_cells[field(cloud, "quality") == 0])
     covered = samples.cell_fraction(sampled, target.centers) >= COVERED
     density = counts[covered] / (target.areas[covered] * 1e6)  # qualified points per mm²
     tr = trajectory
@@ -429,10 +432,10 @@ def compute(
         left_out_frames={s.name.lower(): int(np.sum(tr.skip == s)) for s in Skip if s != Skip.NONE},
         rays_cast=scans.rays_cast,
         rejected=scans.rejected_by_reason,
-        incidence_deg=Stats.of(field(cloud, "incidence_deg")),
+        incidence_deg=incidence_stats,
         standoff_error_mm=StandoffError(
             mean_signed=mean_signed,
-            **dataclasses.asdict(Stats.of(np.abs(standoff, out=standoff))),
+            **dataclasses.asdict(standoff_stats),
         ),
         waypoints=WaypointCounts(
             total=len(status),
