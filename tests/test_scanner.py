@@ -224,9 +224,12 @@ def test_multiray_equals_ray_on_every_shipped_scene(name, cell, rng):
     m, d = cell.model, cell.data
     geomid = np.zeros(1, dtype=np.int32)
     groups_hit = []
-    for _ in range(40):
+    part = d.site("part").xpos.copy()
+    for batch in range(60):
         origin = rng.uniform([-1.0, -2.0, 0.05], [3.5, 2.0, 3.0])
         directions = rng.normal(size=(250, 3))
+        if batch >= 40:  # 20 batches aimed near the part: a small part (the blade) is rarely hit at random
+            directions = part - origin + 0.15 * directions
         directions /= np.linalg.norm(directions, axis=1, keepdims=True)
         dist, ids, _, _ = (a.copy() for a in caster.cast(origin, directions))
         for k in range(len(directions)):
