@@ -66,15 +66,21 @@ def _holes(run: Run) -> str:
     return f"holes: {h.count} ({h.area_mm2:,.0f} mm² in all{listed}); largest {_hole(h.largest)}"
 
 
+def _predicted(run: Run) -> str:
+    """What the error model predicts of the deviation's sigma: the range noise's, and whether the
+    frames' pose error (not in that figure) comes on top."""
+    pose = run.job.scanner.errors.pose
+    on_top = f"; the {pose.referencing}'s pose error on top" if pose.active else ""
+    return f"range noise predicts {run.metrics.deviation.predicted_sigma_rms_mm:.4f}{on_top}"
+
+
 def _deviation(run: Run) -> str:
     d = run.metrics.deviation
     if not d.points:
         return "deviation from the part: no points"
-    pose = run.job.scanner.errors.pose
-    on_top = f"; the {pose.referencing}'s pose error on top" if pose.active else ""
     return (
         f"deviation from the part: mean {d.mean_mm:+.4f} mm, sigma {d.sigma_mm:.4f} mm "
-        f"(range noise predicts {d.predicted_sigma_rms_mm:.4f}{on_top}), "
+        f"({_predicted(run)}), "
         f"P5/P95 {d.p5_mm:+.4f}/{d.p95_mm:+.4f} mm, "
         f"min/max {d.min_mm:+.4f}/{d.max_mm:+.4f} mm; {d.within_tolerance:.1%} within ±{d.tolerance_mm:g} mm"
     )
@@ -226,8 +232,8 @@ def markdown(run: Run, *, picture: str | None = None) -> str:
     ]
     if dev.points:
         lines.append(
-            f"| deviation from the part (mm) | mean {dev.mean_mm:+.4f}, σ {dev.sigma_mm:.4f} (predicted "
-            f"{dev.predicted_sigma_rms_mm:.4f}), RMS {dev.rms_mm:.4f}, "
+            f"| deviation from the part (mm) | mean {dev.mean_mm:+.4f}, σ {dev.sigma_mm:.4f} "
+            f"({_predicted(run)}), RMS {dev.rms_mm:.4f}, "
             f"P5/P95 {dev.p5_mm:+.4f}/{dev.p95_mm:+.4f}, min/max {dev.min_mm:+.4f}/{dev.max_mm:+.4f}; "
             f"{dev.within_tolerance:.2%} within ±{dev.tolerance_mm:g} |"
         )
