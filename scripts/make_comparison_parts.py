@@ -21,13 +21,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import trimesh
-
-from allscan_sim import decompose
+from make_parts import write_part
 
 
 def _box(extents, center) -> trimesh.Trimesh:
@@ -182,21 +180,7 @@ def main(argv: list[str] | None = None) -> int:
         if not (mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0):
             print(f"make_comparison_parts: error: {name} is not a closed solid", file=sys.stderr)
             return 1
-        path = args.out / f"{name}.stl"
-        mesh.export(path)
-        print(f"wrote {path}: {len(mesh.faces)} faces, {mesh.extents.round(1).tolist()} mm, watertight")
-        if args.no_decompose:
-            continue
-        loaded = trimesh.load_mesh(path, process=True)  # as allscan_sim reads it
-        loaded.fix_normals()
-        if decompose.is_convex(loaded.vertices, loaded.faces):
-            print(f"{name}: convex, no decomposition")
-            continue
-        start = time.perf_counter()
-        pieces = decompose.compute(np.asarray(loaded.vertices), np.asarray(loaded.faces))
-        decompose.save(decompose.sidecar(path), pieces, decompose.key(path))
-        seconds = time.perf_counter() - start
-        print(f"wrote {decompose.sidecar(path)}: {len(pieces)} convex pieces ({seconds:.0f} s)")
+        write_part(mesh, args.out / f"{name}.stl", decompose_it=not args.no_decompose)
     return 0
 
 

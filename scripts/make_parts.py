@@ -59,6 +59,25 @@ def pan(sections: int = 96) -> trimesh.Trimesh:
     return mesh
 
 
+def write_part(mesh: trimesh.Trimesh, path: Path, *, decompose_it: bool) -> None:
+    """Write ``mesh`` (mm) to the STL ``path`` and, with ``decompose_it`` and unless it is convex,
+    its convex pieces to the sidecar allscan_sim reads (``decompose``)."""
+    mesh.export(path)
+    print(f"wrote {path}: {len(mesh.faces)} faces, {mesh.extents.round(1).tolist()} mm, watertight")
+    if not decompose_it:
+        return
+    loaded = trimesh.load_mesh(path, process=True)  # as allscan_sim reads it
+    loaded.fix_normals()
+    if decompose.is_convex(loaded.vertices, loaded.faces):
+        print(f"{path.stem}: convex, no decomposition")
+        return
+    start = time.perf_counter()
+    pieces = decompose.compute(np.asarray(loaded.vertices), np.asarray(loaded.faces))
+    decompose.save(decompose.sidecar(path), pieces, decompose.key(path))
+    seconds = time.perf_counter() - start
+    print(f"wrote {decompose.sidecar(path)}: {len(pieces)} convex pieces ({seconds:.0f} s)")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -70,20 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, make in (("hub", hub), ("pan", pan)):
         mesh = make()
         assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
-        path = args.out / f"{name}.stl"
-        mesh.export(path)
-        print(f"wrote {path}: {len(mesh.faces)} faces, {mesh.extents.round(1).tolist()} mm, watertight")
-        if args.no_decompose:
-            continue
-        loaded = trimesh.load_mesh(path, process=True)  # as allscan_sim reads it
-        loaded.fix_normals()
-        if decompose.is_convex(loaded.vertices, loaded.faces):
-            continue
-        start = time.perf_counter()
-        pieces = decompose.compute(np.asarray(loaded.vertices), np.asarray(loaded.faces))
-        decompose.save(decompose.sidecar(path), pieces, decompose.key(path))
-        seconds = time.perf_counter() - start
-        print(f"wrote {decompose.sidecar(path)}: {len(pieces)} convex pieces ({seconds:.0f} s)")
+        write_part(mesh, args.out / f"{name}.stl", decompose_it=not args.no_decompose)
     return 0
 
 
