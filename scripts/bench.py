@@ -534,25 +534,8 @@ def measure_cli(
     scenario_text: str | None, *args: str, files: dict[str, bytes] | None = None
 ) -> tuple[float, float, dict]:
     """Run `allscan run` on ``scenario_text`` in a fresh process: (wall s, peak memory MB, metrics)."""
-    import json
-
-    with tempfile.TemporaryDirectory() as tmp:
-        for name, content in (files or {}).items():
-            (Path(tmp) / name).write_bytes(content)
-        command = ["run", "--out", f"{tmp}/out", "--quiet", *args]
-        if scenario_text is not None:
-            (Path(tmp) / "s.toml").write_text(scenario_text)
-            command.insert(1, f"{tmp}/s.toml")
-        start = time.perf_counter()
-        result = subprocess.run(
-            [sys.executable, "-c", PEAK_MEMORY_WRAPPER, f"{tmp}/peak", *command], check=False
-        )
-        wall = time.perf_counter() - start
-        if result.returncode not in (0, 1):
-            raise RuntimeError(f"allscan {' '.join(command)} failed")
-        peak_mb = int((Path(tmp) / "peak").read_text()) / 1024
-        metrics = json.loads((Path(tmp) / "out" / "metrics.json").read_text())["metrics"]
-    return wall, peak_mb, metrics
+    r = measure_process(scenario_text, *args, files=files)
+    return r["wall"], r["peak_mb"], r["metrics"]
 
 
 def default_text(**scanner) -> str:
@@ -918,7 +901,7 @@ cli.main(["run", *sys.argv[1:], "--quiet", "--no-rrd"])
 """
 
 
-def measure_process(scenario_text: str, *args: str, files: dict[str, bytes] | None = None) -> dict:
+def measure_process(scenario_text: str | None, *args: str, files: dict[str, bytes] | None = None) -> dict:
     """A whole `allscan run` process on ``scenario_text``: wall s, peak memory MB, its metrics and
     the sizes (MB) of scan.rrd and cloud.ply."""
     import json
@@ -926,8 +909,10 @@ def measure_process(scenario_text: str, *args: str, files: dict[str, bytes] | No
     with tempfile.TemporaryDirectory() as tmp:
         for name, content in (files or {}).items():
             (Path(tmp) / name).write_bytes(content)
-        (Path(tmp) / "s.toml").write_text(scenario_text)
-        command = ["run", f"{tmp}/s.toml", "--out", f"{tmp}/out", "--quiet", *args]
+        command = ["run", "--out", f"{tmp}/out", "--quiet", *args]
+        if scenario_text is not None:  # else the embedded default scenario
+            (Path(tmp) / "s.toml").write_text(scenario_text)
+            command.insert(1, f"{tmp}/s.toml")
         start = time.perf_counter()
         result = subprocess.run(
             [sys.executable, "-c", PEAK_MEMORY_WRAPPER, f"{tmp}/peak", *command], check=False
