@@ -181,6 +181,8 @@ def schema_cases() -> list[Case]:
 
 SPHERE_5M = ["radius_mm = 5000.0", "center_mm = [8000.0, 0.0, 0.0]"]  # clear of the robot
 FINE_SWATHS = ["overlap = 0.9", "waypoint_spacing_mm = 0.1"]
+# Coarse cells and coverage samples on the 5 m sphere, so that the path is what gets refused.
+COARSE_5M_TARGET = ["cell_mm = 100.0", "max_gap_mm = 20.0"]
 COST_CASES = [
     Case(
         "overlap 0.9, 10 mm stripe, 0.1 mm waypoints",
@@ -193,10 +195,7 @@ COST_CASES = [
             "component": SPHERE_5M,
             "path": ['strategy = "meridians"', "beta_max_deg = 180.0", "overlap = 0.9"],
             "scanner": ["stripe_length_mm = 10.0"],
-            "target": [
-                "cell_mm = 100.0",
-                "max_gap_mm = 20.0",
-            ],  # coarse coverage samples: the path is refused
+            "target": COARSE_5M_TARGET,
         },
         r"path\.(waypoint_spacing_mm|overlap)",
     ),
@@ -206,10 +205,7 @@ COST_CASES = [
             "component": SPHERE_5M,
             "path": ["beta_max_deg = 180.0", "overlap = 0.9"],
             "scanner": ["stripe_length_mm = 10.0"],
-            "target": [
-                "cell_mm = 100.0",
-                "max_gap_mm = 20.0",
-            ],  # coarse coverage samples: the path is refused
+            "target": COARSE_5M_TARGET,
         },
         r"path\.(waypoint_spacing_mm|overlap)",
     ),
@@ -233,10 +229,7 @@ COST_CASES = [
             "component": SPHERE_5M,
             "path": ["speed_mm_s = 1.0", "beta_max_deg = 180.0"],
             "scanner": ["frame_rate_hz = 1000.0"],
-            "target": [
-                "cell_mm = 100.0",
-                "max_gap_mm = 20.0",
-            ],  # coarse coverage samples: the path is refused
+            "target": COARSE_5M_TARGET,
         },
         r"path\.speed_mm_s",
     ),
