@@ -26,6 +26,10 @@ import time
 import tomllib
 from pathlib import Path
 
+# The command draws nothing with MuJoCo's OpenGL: unless the user chose a backend, MuJoCo's import
+# then skips loading one (GLFW: about 40 ms of the start-up, BENCHMARKS.md).
+os.environ.setdefault("MUJOCO_GL", "disable")
+
 from . import (
     acceptance,
     config,
@@ -38,7 +42,6 @@ from . import (
     scanning,
     study,
     sweep,
-    viewer,
     workspace,
 )
 from .errors import AllscanError
@@ -713,6 +716,8 @@ def _workspace(args) -> int:
 
 
 def _view(args) -> int:
+    from . import viewer  # http.server and Rerun: only this command needs them
+
     rrd = viewer.recording_path(args.path)
     if not args.web:
         return viewer.open_native(rrd)

@@ -1,5 +1,7 @@
 """The point cloud on disk: fixed-size records streamed to a file while scanning, read back as
-a memory map, and turned into ``cloud.ply`` by prefixing a PLY header.
+a memory map. The file is ``cloud.ply`` from the start: it opens with a PLY header of a fixed
+size (``HEADER_BYTES``), whose vertex count is written when the file is closed, so the run's
+cloud.ply is that file itself (linked into the output folder, copied only across file systems).
 
 A scan never holds its cloud in Python objects or in one big in-memory array: each frame's
 points are appended as records, and everything that needs the cloud afterwards (metrics, the
@@ -12,6 +14,7 @@ a 100-million-point cloud (6 GB) would otherwise be all resident by the end of t
 from __future__ import annotations
 
 import mmap
+import os
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -38,12 +41,34 @@ PLY_TYPES = {"<f8": "double", "<f4": "float", "<i4": "int", "|u1": "uchar"}
 CHUNK = 1 << 20  # records per chunk when a pass must touch every point
 
 
+HEADER_BYTES = 512  # the PLY header of a cloud file, padded to this size (records follow it)
+COMMENT = "comment allscan_sim point cloud, metres, world frame"
+
+
+def ply_header(count: int) -> bytes:
+    """The PLY header (binary little endian) of ``count`` records, padded to ``HEADER_BYTES`` by
+    spaces at the end of its comment line."""
+    properties = [f"property {PLY_TYPES[RECORD[name].str]} {name}" for name in RECORD.names or ()]
+    lines = [
+        "ply",
+        "format binary_little_endian 1.0",
+        COMMENT,
+        f"element vertex {count}",
+        *properties,
+        "end_header",
+    ]
+    lines[2] += " " * (HEADER_BYTES - len("\n".join(lines)) - 1)
+    return ("\n".join(lines) + "\n").encode("ascii")
+
+
 class CloudWriter:
-    """Appends records to ``path`` (raw, no header); a context manager that closes the file."""
+    """Appends records to the cloud file ``path`` (a PLY file: its header's count is written on
+    close); a context manager that closes the file."""
 
     def __init__(self, path: Path):
         self.path = Path(path)
         self._file = open(self.path, "wb")  # closed in close()
+        self._file.write(ply_header(0))
         self.count = 0
 
     def __enter__(self) -> CloudWriter:
@@ -57,12 +82,16 @@ class CloudWriter:
         self.count += len(records)
 
     def append_file(self, path: Path) -> None:
-        """Append another raw record file (a worker's part)."""
+        """Append the records of another cloud file (a worker's part)."""
         with open(path, "rb") as part:
+            part.seek(HEADER_BYTES)
             shutil.copyfileobj(part, self._file, 1 << 22)
-        self.count += Path(path).stat().st_size // RECORD.itemsize
+        self.count += (Path(path).stat().st_size - HEADER_BYTES) // RECORD.itemsize
 
     def close(self) -> None:
+        if not self._file.closed:
+            self._file.seek(0)
+            self._file.write(ply_header(self.count))
         self._file.close()
 
 
@@ -83,12 +112,12 @@ def records(points, normals, incidence, standoff_error, frame: int, faces=None) 
 
 
 def open_cloud(path: Path, *, writable: bool = False) -> np.ndarray:
-    """The records of a raw cloud file, memory-mapped read-only (``writable``: read-write, for
-    the evaluation to fill in its fields in place); an empty array if none."""
+    """The records of a cloud file (``CloudWriter``'s), memory-mapped read-only (``writable``:
+    read-write, for the evaluation to fill in its fields in place); an empty array if none."""
     path = Path(path)
-    if path.stat().st_size == 0:
+    if path.stat().st_size <= HEADER_BYTES:
         return np.zeros(0, dtype=RECORD)
-    return np.memmap(path, dtype=RECORD, mode="r+" if writable else "r")
+    return np.memmap(path, dtype=RECORD, mode="r+" if writable else "r", offset=HEADER_BYTES)
 
 
 def chunks(cloud: np.ndarray, size: int = CHUNK) -> Iterator[np.ndarray]:
@@ -122,16 +151,22 @@ def xyz(cloud: np.ndarray) -> np.ndarray:
     return structured_to_unstructured(cloud[["x", "y", "z"]], copy=False)
 
 
-def write_ply(path: Path, cloud_path: Path, count: int) -> None:
-    """cloud.ply: a binary little-endian PLY header followed by the raw records."""
-    header = [
-        "ply",
-        "format binary_little_endian 1.0",
-        "comment allscan_sim point cloud, metres, world frame",
-    ]
-    header.append(f"element vertex {count}")
-    header += [f"property {PLY_TYPES[RECORD[name].str]} {name}" for name in RECORD.names or ()]
-    header.append("end_header")
-    with open(path, "wb") as out, open(cloud_path, "rb") as body:
-        out.write(("\n".join(header) + "\n").encode("ascii"))
-        shutil.copyfileobj(body, out, 1 << 22)
+def positions(records: np.ndarray) -> np.ndarray:
+    """Positions (N, 3) float64 of records, copied into a new contiguous array: the first 24
+    bytes of each record copied as bytes, about 1.5x faster than copying ``xyz``'s strided view."""
+    rows = records if records.flags.c_contiguous else np.ascontiguousarray(records)
+    raw = rows.view(np.uint8).reshape(len(rows), RECORD.itemsize)
+    return np.ascontiguousarray(raw[:, :POSITION_BYTES]).view("<f8")
+
+
+POSITION_BYTES = 24  # x, y, z: the first three fields of a record
+assert [RECORD.fields[k][1] for k in "xyz"] == [0, 8, 16]  # the layout positions reads
+
+
+def write_ply(path: Path, cloud_path: Path) -> None:
+    """cloud.ply at ``path``: the cloud file ``cloud_path`` itself (a hard link, no copy), or a
+    copy of it where the two paths cannot share a file (another file system)."""
+    try:
+        os.link(cloud_path, path)
+    except OSError:
+        shutil.copyfile(cloud_path, path)

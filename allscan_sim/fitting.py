@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cloud import CHUNK, chunks, xyz
+from .cloud import CHUNK, chunks, positions, xyz
 
 EXCLUDED = 0.003  # share of the points with the largest |residual| left out of the trimmed fit
 
@@ -64,13 +64,11 @@ def sphere_fits(
     """Fit a sphere to every record of ``cloud``, then refit it without the ``exclude`` share of
     the records with the largest |radial residual| from the first fit."""
     nominal = (np.asarray(nominal_center, float), float(nominal_radius))
-    center, radius = fit_sphere(cloud)
-    residual = radial_residual_values(cloud, center, radius)
+    residual = np.empty(len(cloud), dtype=np.float32)
+    center, radius = fit_sphere(cloud, residuals=residual)
     full = SphereFit(center, radius, *_summary(residual), len(cloud), *nominal)
     keep = _kept(residual, exclude)
-    del residual  # 4 bytes a point: not held while the next is made
-    center, radius = fit_sphere(cloud, keep=keep, start=(center, radius))
-    residual = radial_residual_values(cloud, center, radius)
+    center, radius = fit_sphere(cloud, keep=keep, start=(center, radius), residuals=residual)
     return SphereFits(full, SphereFit(center, radius, *_summary(residual, keep), int(keep.sum()), *nominal))
 
 
@@ -121,43 +119,77 @@ def fit_sphere(
     *,
     keep: np.ndarray | None = None,
     start: tuple[np.ndarray, float] | None = None,
+    residuals: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float]:
     """Least-squares (geometric) sphere through cloud records: (centre (3,), radius), m.
 
-    Algebraic fit for the start (|p|² = 2 c.p + r² - |c|²) unless ``start`` gives one, then
-    Gauss-Newton on the radial residuals |p - c| - r; both accumulate their 4x4 normal equations
-    chunk by chunk, so memory stays flat in the cloud's size. ``keep`` (P,) bool restricts the
-    fit to those records.
+    Gauss-Newton on the radial residuals |p - c| - r, one pass over the records a step, until a
+    step is under ``CONVERGED``: the sphere returned is the one that step started from, so the
+    ``residuals`` (P,) float32 of every record, if given, are filled in by that same pass. The
+    start is ``start``, else the fit of every ``SUBSAMPLE``-th record (from its algebraic fit,
+    |p|² = 2 c.p + r² - |c|²), which is within about 0.1 µm of the whole cloud's. Each pass
+    accumulates its normal equations chunk by chunk, so memory stays flat in the cloud's size.
+    ``keep`` (P,) bool restricts the fit to those records.
     """
     if start is not None:
         center, radius = np.asarray(start[0], float), float(start[1])
+    elif len(cloud) >= SUBSAMPLE * MIN_SUBSAMPLED:
+        center, radius = fit_sphere(cloud[::SUBSAMPLE], keep=None if keep is None else keep[::SUBSAMPLE])
     else:
         center, radius = _algebraic_sphere(cloud, keep)
     for _ in range(iterations):
-        # J = [-u, -1] with u the unit offsets, residual d - r: solve J^T J step = -J^T residual.
-        lhs, rhs = np.zeros((4, 4)), np.zeros(4)
-        for part in _selected(cloud, keep):
-            offset = xyz(part) - center  # a new, contiguous array
-            distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
-            u = offset / distance[:, None]
-            residual = distance - radius
-            lhs[:3, :3] += u.T @ u
-            lhs[:3, 3] += u.sum(axis=0)
-            lhs[3, 3] += len(u)
-            rhs[:3] += u.T @ residual
-            rhs[3] += residual.sum()
-        lhs[3, :3] = lhs[:3, 3]
-        step = np.linalg.solve(lhs, rhs)
+        step = _gauss_newton_step(cloud, center, radius, keep, residuals)
+        if np.max(np.abs(step)) < CONVERGED:
+            return center, radius
         center, radius = center + step[:3], radius + float(step[3])
-        if np.max(np.abs(step)) < 1e-10:  # 0.1 nm: converged (rounding noise of the sums is ~1e-13)
-            break
+    if residuals is not None:  # not converged: the residuals of the sphere returned
+        residuals[:] = radial_residual_values(cloud, center, radius)
     return center, radius
+
+
+CONVERGED = 1e-12  # m: a Gauss-Newton step this small ends the fit (float32 residuals of 10 um resolve 1e-12)
+SUBSAMPLE = 16  # a large cloud's fit starts from the fit of every SUBSAMPLE-th record ...
+MIN_SUBSAMPLED = 1 << 16  # ... if that subsample has at least this many records
+
+
+def _gauss_newton_step(
+    cloud: np.ndarray,
+    center: np.ndarray,
+    radius: float,
+    keep: np.ndarray | None,
+    residuals: np.ndarray | None,
+) -> np.ndarray:
+    """The Gauss-Newton step (4,) (centre, radius) of the sphere fit from (``center``, ``radius``)
+    over the records where ``keep``, from one pass; fills in ``residuals`` (P,) of every record.
+
+    With u the unit offsets and e the residuals, J = [-u, -1]: J^T J step = -J^T e, whose sums
+    are the Gram matrix of the rows [u, 1, e] (one matrix product a chunk)."""
+    gram = np.zeros((5, 5))
+    rows = np.empty((5, 0))
+    start = 0
+    for part in chunks(cloud):
+        offset = positions(part) - center
+        distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
+        residual = distance - radius
+        if residuals is not None:
+            residuals[start : start + len(part)] = residual
+        if keep is not None:
+            kept = keep[start : start + len(part)]
+            offset, distance, residual = offset[kept], distance[kept], residual[kept]
+        start += len(part)
+        if rows.shape[1] != len(distance):
+            rows = np.empty((5, len(distance)))
+        np.divide(offset.T, distance, out=rows[:3])
+        rows[3] = 1.0
+        rows[4] = residual
+        gram += rows @ rows.T
+    return np.linalg.solve(gram[:4, :4], gram[:4, 4])
 
 
 def _algebraic_sphere(cloud: np.ndarray, keep: np.ndarray | None) -> tuple[np.ndarray, float]:
     lhs, rhs = np.zeros((4, 4)), np.zeros(4)
     for part in _selected(cloud, keep):
-        p = np.ascontiguousarray(xyz(part))  # BLAS wants contiguous rows, the records are strided
+        p = positions(part)
         squared = np.einsum("ij,ij->i", p, p)
         lhs[:3, :3] += 4.0 * p.T @ p
         lhs[:3, 3] += 2.0 * p.sum(axis=0)

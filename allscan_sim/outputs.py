@@ -278,7 +278,7 @@ def write_run(
     is removed: it would not match."""
     t0 = time.perf_counter()
     writers: dict[str, Callable[[Path], None]] = {
-        CLOUD: lambda p: write_ply(p, run.cloud_path, len(run.cloud)),
+        CLOUD: lambda p: write_ply(p, run.cloud_path),
         JOINTS: lambda p: write_joints_csv(p, run),
         WAYPOINTS: lambda p: write_waypoints_csv(p, run),
         CELLS: lambda p: write_cells_csv(p, run),

@@ -659,6 +659,17 @@ def bench_env(steps: int, repeat: int) -> str:
     )
 
 
+# Start-up is timed as a user's Python starts: with the bytecode caches it writes on the first run
+# (pip writes them at install). This workplace sets PYTHONDONTWRITEBYTECODE=1, under which every
+# start compiles this package's ~60 modules again (about 0.35 s more, measured 2026-12-16).
+USER_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
+def started(command: list[str], **kwargs) -> subprocess.CompletedProcess:
+    """``command`` run as a user's Python runs it (``USER_ENV``), its output captured."""
+    return subprocess.run(command, capture_output=True, env=USER_ENV, **kwargs)
+
+
 STARTUP_PROBE = """
 import time
 t0 = time.perf_counter()
@@ -689,18 +700,13 @@ def bench_startup(_: int, repeat: int) -> str:
         for _ in range(repeat):
             with tempfile.TemporaryDirectory() as tmp:
                 t0 = time.perf_counter()
-                subprocess.run(
-                    [*command, *(["--out", tmp] if "run" in command else [])],
-                    check=False,
-                    capture_output=True,
-                )
+                started([*command, *(["--out", tmp] if "run" in command else [])], check=False)
                 times.append(time.perf_counter() - t0)
         return min(times)
 
     probes = [
-        subprocess.run([sys.executable, "-c", STARTUP_PROBE], check=True, capture_output=True, text=True)
-        for _ in range(repeat)
-    ]
+        started([sys.executable, "-c", STARTUP_PROBE], check=True, text=True) for _ in range(repeat + 1)
+    ][1:]
     imports, first_frame = (min(float(p.stdout.split()[i]) for p in probes) for i in (0, 1))
     allscan = [sys.executable, "-m", "allscan_sim"]
     now = {
@@ -915,7 +921,7 @@ def measure_process(scenario_text: str | None, *args: str, files: dict[str, byte
             command.insert(1, f"{tmp}/s.toml")
         start = time.perf_counter()
         result = subprocess.run(
-            [sys.executable, "-c", PEAK_MEMORY_WRAPPER, f"{tmp}/peak", *command], check=False
+            [sys.executable, "-c", PEAK_MEMORY_WRAPPER, f"{tmp}/peak", *command], check=False, env=USER_ENV
         )
         wall = time.perf_counter() - start
         if result.returncode not in (0, 1):
@@ -1044,14 +1050,14 @@ def bench_targets(size: int, repeat: int) -> str:
     with tempfile.TemporaryDirectory() as tmp:
         (Path(tmp) / "s.toml").write_text(scenario_text(dense, quick))
         starts = []
-        for _ in range(repeat):
+        for _ in range(repeat + 1):  # the first writes the bytecode caches
             t0 = time.perf_counter()
-            subprocess.run(
+            started(
                 [sys.executable, "-c", FIRST_FRAME_PROBE, f"{tmp}/s.toml", "--out", f"{tmp}/o{len(starts)}"],
-                check=True, capture_output=True,
-            )  # fmt: skip
+                check=True,
+            )
             starts.append(time.perf_counter() - t0)
-    start = min(starts)
+    start = min(starts[1:])
     verdict("start-up of `allscan run` before the first frame (s)", f"{start:.3f}", start / 0.5, start < 0.5)
 
     sphere = measure_process(scenario_text(dense, quick))

@@ -15,7 +15,7 @@ import pytest
 from helpers import SCENARIOS
 
 from allscan_sim import cli, config
-from allscan_sim.cloud import CloudWriter
+from allscan_sim.cloud import CloudWriter, open_cloud
 from allscan_sim.planning import plan_trajectory
 from allscan_sim.raycast import RayCaster
 from allscan_sim.scanning import merge_scans, scan_frames
@@ -151,8 +151,8 @@ def test_scans_do_not_depend_on_the_order_frames_run_in():
         parts = np.array_split(frames, 5)
         scanned = {k: scan(parts[k], f"part{k}.bin") for k in reversed(range(5))}  # last part first
         merged = merge_scans([scanned[k] for k in range(5)])
-        joined = b"".join((tmp / f"part{k}.bin").read_bytes() for k in range(5))
-        assert joined == (tmp / "serial.bin").read_bytes()
+        joined = b"".join(open_cloud(tmp / f"part{k}.bin").tobytes() for k in range(5))
+        assert joined == open_cloud(tmp / "serial.bin").tobytes()
     for field in ("frames", "collision", "accepted", "rejected"):
         np.testing.assert_array_equal(getattr(merged, field), getattr(serial, field))
     assert merged.rays_cast == serial.rays_cast

@@ -1,0 +1,66 @@
+"""The sphere fit against an independent least-squares solver (SciPy's), on clouds small enough
+for its algebraic start and large enough for its subsample start, with and without a mask."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import least_squares
+
+from allscan_sim import fitting
+from allscan_sim.cloud import records, xyz
+
+CENTER, RADIUS = np.array([1.8, -0.05, 0.3]), 0.15
+
+
+def sphere_cloud(count: int, seed: int = 0) -> np.ndarray:
+    """Records on a 60 deg cap of the sphere, radial noise 20 um plus a smooth 50 um bend."""
+    rng = np.random.default_rng(seed)
+    polar = np.arccos(rng.uniform(np.cos(np.radians(60)), 1.0, count))
+    azimuth = rng.uniform(0, 2 * np.pi, count)
+    u = np.c_[np.sin(polar) * np.cos(azimuth), np.sin(polar) * np.sin(azimuth), np.cos(polar)]
+    radial = RADIUS + 20e-6 * rng.standard_normal(count) + 50e-6 * np.sin(3 * azimuth)
+    return records(CENTER + radial[:, None] * u, u, np.zeros(count), np.zeros(count), 0)
+
+
+def reference_fit(points: np.ndarray) -> np.ndarray:
+    """(cx, cy, cz, r) minimising sum (|p - c| - r)^2, solved by SciPy to its tightest tolerances."""
+
+    def residual(x):
+        return np.linalg.norm(points - x[:3], axis=1) - x[3]
+
+    return least_squares(residual, np.r_[points.mean(axis=0), RADIUS], xtol=1e-15, ftol=1e-15, gtol=1e-15).x
+
+
+@pytest.mark.parametrize("count", [50_000, fitting.SUBSAMPLE * fitting.MIN_SUBSAMPLED + 3])
+@pytest.mark.parametrize("masked", [False, True])
+def test_fit_sphere_matches_an_independent_solver(count, masked):
+    cloud = sphere_cloud(count)
+    keep = np.random.default_rng(1).random(count) > 0.2 if masked else None
+    residuals = np.empty(count, dtype=np.float32)
+    center, radius = fitting.fit_sphere(cloud, keep=keep, residuals=residuals)
+    points = xyz(cloud) if keep is None else xyz(cloud)[keep]
+    want = reference_fit(np.ascontiguousarray(points))
+    np.testing.assert_allclose(center, want[:3], rtol=0, atol=1e-12)
+    assert radius == pytest.approx(want[3], rel=0, abs=1e-12)
+    # The residuals are those of the sphere returned, for every record (masked ones included).
+    np.testing.assert_array_equal(residuals, fitting.radial_residual_values(cloud, center, radius))
+
+
+def test_unconverged_fit_still_returns_its_own_residuals():
+    cloud = sphere_cloud(20_000)
+    residuals = np.empty(len(cloud), dtype=np.float32)
+    center, radius = fitting.fit_sphere(
+        cloud, iterations=1, start=(CENTER + 1e-3, RADIUS), residuals=residuals
+    )
+    np.testing.assert_array_equal(residuals, fitting.radial_residual_values(cloud, center, radius))
+
+
+def test_trimmed_fit_leaves_out_the_largest_residuals():
+    cloud = sphere_cloud(100_000)
+    cloud["x"][:50] += 5e-3  # 50 outliers 5 mm off
+    fits = fitting.sphere_fits(cloud, nominal_center=CENTER, nominal_radius=RADIUS)
+    assert fits.trimmed.points == len(cloud) - int(fitting.EXCLUDED * len(cloud))
+    assert fits.all.residual_max > 1e-3 > 2e-4 > fits.trimmed.residual_max
+    want = reference_fit(np.ascontiguousarray(xyz(cloud)[50:]))  # the trimmed fit still has 250 others out
+    assert abs(fits.trimmed.radius - want[3]) < 1e-6
