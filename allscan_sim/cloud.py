@@ -78,7 +78,7 @@ class CloudWriter:
         self.close()
 
     def append(self, records: np.ndarray) -> None:
-        self._file.write(np.ascontiguousarray(records, dtype=RECORD).tobytes())
+        self._file.write(memoryview(np.ascontiguousarray(records, dtype=RECORD)).cast("B"))
         self.count += len(records)
 
     def append_file(self, path: Path) -> None:

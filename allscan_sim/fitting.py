@@ -62,13 +62,19 @@ def sphere_fits(
     cloud: np.ndarray, *, nominal_center: np.ndarray, nominal_radius: float, exclude: float = EXCLUDED
 ) -> SphereFits:
     """Fit a sphere to every record of ``cloud``, then refit it without the ``exclude`` share of
-    the records with the largest |radial residual| from the first fit."""
+    the records with the largest |radial residual| from the first fit.
+
+    The refit's first step needs no pass over the cloud: its normal equations are the first
+    fit's last ones less those of the few records left out."""
     nominal = (np.asarray(nominal_center, float), float(nominal_radius))
     residual = np.empty(len(cloud), dtype=np.float32)
-    center, radius = fit_sphere(cloud, residuals=residual)
+    center, radius, gram = _fit(cloud, residuals=residual)
     full = SphereFit(center, radius, *_summary(residual), len(cloud), *nominal)
     keep = _kept(residual, exclude)
-    center, radius = fit_sphere(cloud, keep=keep, start=(center, radius), residuals=residual)
+    if gram is not None:
+        step = _solve(gram - _gram(cloud[np.flatnonzero(~keep)], center, radius))
+        center, radius = center + step[:3], radius + float(step[3])
+    center, radius, _ = _fit(cloud, keep=keep, start=(center, radius), residuals=residual)
     return SphereFits(full, SphereFit(center, radius, *_summary(residual, keep), int(keep.sum()), *nominal))
 
 
@@ -131,6 +137,19 @@ def fit_sphere(
     accumulates its normal equations chunk by chunk, so memory stays flat in the cloud's size.
     ``keep`` (P,) bool restricts the fit to those records.
     """
+    return _fit(cloud, iterations, keep=keep, start=start, residuals=residuals)[:2]
+
+
+def _fit(
+    cloud: np.ndarray,
+    iterations: int = 10,
+    *,
+    keep: np.ndarray | None = None,
+    start: tuple[np.ndarray, float] | None = None,
+    residuals: np.ndarray | None = None,
+) -> tuple[np.ndarray, float, np.ndarray | None]:
+    """``fit_sphere``, and the Gram matrix (5, 5) (``_gram``) at the sphere returned (None if
+    the fit did not converge within ``iterations``)."""
     if start is not None:
         center, radius = np.asarray(start[0], float), float(start[1])
     elif len(cloud) >= SUBSAMPLE * MIN_SUBSAMPLED:
@@ -138,13 +157,14 @@ def fit_sphere(
     else:
         center, radius = _algebraic_sphere(cloud, keep)
     for _ in range(iterations):
-        step = _gauss_newton_step(cloud, center, radius, keep, residuals)
+        gram = _gram(cloud, center, radius, keep, residuals)
+        step = _solve(gram)
         if np.max(np.abs(step)) < CONVERGED:
-            return center, radius
+            return center, radius, gram
         center, radius = center + step[:3], radius + float(step[3])
     if residuals is not None:  # not converged: the residuals of the sphere returned
         residuals[:] = radial_residual_values(cloud, center, radius)
-    return center, radius
+    return center, radius, None
 
 
 CONVERGED = 1e-12  # m: a Gauss-Newton step this small ends the fit (float32 residuals of 10 um resolve 1e-12)
@@ -152,18 +172,17 @@ SUBSAMPLE = 16  # a large cloud's fit starts from the fit of every SUBSAMPLE-th 
 MIN_SUBSAMPLED = 1 << 16  # ... if that subsample has at least this many records
 
 
-def _gauss_newton_step(
+def _gram(
     cloud: np.ndarray,
     center: np.ndarray,
     radius: float,
-    keep: np.ndarray | None,
-    residuals: np.ndarray | None,
+    keep: np.ndarray | None = None,
+    residuals: np.ndarray | None = None,
 ) -> np.ndarray:
-    """The Gauss-Newton step (4,) (centre, radius) of the sphere fit from (``center``, ``radius``)
-    over the records where ``keep``, from one pass; fills in ``residuals`` (P,) of every record.
-
-    With u the unit offsets and e the residuals, J = [-u, -1]: J^T J step = -J^T e, whose sums
-    are the Gram matrix of the rows [u, 1, e] (one matrix product a chunk)."""
+    """The Gram matrix (5, 5) of the rows [u, 1, e] of the records where ``keep`` (u the unit
+    offsets from ``center``, e the residuals from ``radius``), from one pass (one matrix product
+    a chunk); fills in ``residuals`` (P,) of every record. It holds the sphere fit's normal
+    equations at (``center``, ``radius``): ``_solve``."""
     gram = np.zeros((5, 5))
     rows = np.empty((5, 0))
     start = 0
@@ -183,6 +202,12 @@ def _gauss_newton_step(
         rows[3] = 1.0
         rows[4] = residual
         gram += rows @ rows.T
+    return gram
+
+
+def _solve(gram: np.ndarray) -> np.ndarray:
+    """The Gauss-Newton step (4,) (centre, radius) of the normal equations in ``gram``: with
+    J = [-u, -1], J^T J step = -J^T e."""
     return np.linalg.solve(gram[:4, :4], gram[:4, 4])
 
 

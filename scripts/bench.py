@@ -1032,6 +1032,26 @@ def ray_stage(text: str, files: dict[str, bytes], frame_count: int, repeat: int)
     return out
 
 
+def form_fit_pass(points: int, repeat: int) -> str:
+    """The cost of one pass of the sphere fit (``fitting._gram``) over cloud records, measured on
+    a million records and scaled to ``points``: a note for the targets section."""
+    from allscan_sim import fitting
+    from allscan_sim.cloud import records
+
+    count = 1 << 20
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(count, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    cloud = records(SPHERE_RADIUS * u, u, np.zeros(count), np.zeros(count), 0)
+    seconds = best_time(lambda: fitting._gram(cloud, np.zeros(3), SPHERE_RADIUS), repeat, warm_up=True)
+    return (
+        "- limit, evaluation: one pass of the form fit over the records costs "
+        f"{seconds / count * 1e9:.0f} ns a point, {seconds / count * points:.1f} s for {points:,} points; "
+        "the fit makes 3 (and one over every 16th record), the quality, deviation, cell and coverage "
+        "stages one each."
+    )
+
+
 def bench_targets(size: int, repeat: int) -> str:
     """Issue 15's targets, each with its verdict, measured in one run: the 750-class preset's
     real-time factor on the default sphere and on a 100 000-face mesh (whole processes), the
@@ -1068,6 +1088,14 @@ def bench_targets(size: int, repeat: int) -> str:
         f"{factor:.2f}",
         factor / 10,
         factor >= 10,
+    )
+    both = measure_process(scenario_text(dense, quick), "--workers", "2")
+    factor2 = both["metrics"]["total_time_s"] / both["wall"]
+    verdict(
+        f"{dense} on the default sphere: real-time factor, whole process, `--workers 2`",
+        f"{factor2:.2f}",
+        factor2 / 10,
+        factor2 >= 10,
     )
     notes.append(
         f"- {dense} on the default sphere: {m['points']:,} points, {m['frames']:,} frames, "
@@ -1136,6 +1164,16 @@ def bench_targets(size: int, repeat: int) -> str:
         )
         rates = ", ".join(f"{k} {r['rays'] / v / 1e6:.2f}" for k, v in {"ours": r["ours"], **peers}.items())
         notes.append(f"- rays, {label} (peers on its {r['faces']:,} triangles): M rays/s {rates}.")
+        # The limit the rays alone set: the whole scan's rays (laser and witness) at the best rate.
+        scan = (sphere if label == "primitive sphere" else mesh)["metrics"]
+        for who, seconds in (("the best peer's", peers[best]), ("ours", r["ours"])):
+            alone = scan["rays_cast"] * seconds / r["rays"]
+            notes.append(
+                f"- limit, {label}: the scan's {scan['rays_cast']:,} rays at {who} rate take {alone:.1f} s "
+                f"on their own: a real-time factor of at most {scan['total_time_s'] / alone:.1f} with "
+                "nothing else done."
+            )
+    notes.append(form_fit_pass(sphere["metrics"]["points"] if size else 1_000_000, repeat))
 
     for model in ("coarse", "metrascan_r") if size else ("coarse",):
         run = measure_process(scenario_text(model, quick))

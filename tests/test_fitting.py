@@ -56,11 +56,19 @@ def test_unconverged_fit_still_returns_its_own_residuals():
     np.testing.assert_array_equal(residuals, fitting.radial_residual_values(cloud, center, radius))
 
 
-def test_trimmed_fit_leaves_out_the_largest_residuals():
-    cloud = sphere_cloud(100_000)
-    cloud["x"][:50] += 5e-3  # 50 outliers 5 mm off
+@pytest.mark.parametrize("count", [100_000, fitting.SUBSAMPLE * fitting.MIN_SUBSAMPLED])
+def test_trimmed_fit_is_the_least_squares_sphere_of_the_records_kept(count):
+    cloud = sphere_cloud(count)
+    for axis in "xyz":  # 50 outliers 5 mm out
+        cloud[axis][:50] += 5e-3 * cloud[f"n{axis}"][:50]
     fits = fitting.sphere_fits(cloud, nominal_center=CENTER, nominal_radius=RADIUS)
     assert fits.trimmed.points == len(cloud) - int(fitting.EXCLUDED * len(cloud))
     assert fits.all.residual_max > 1e-3 > 2e-4 > fits.trimmed.residual_max
-    want = reference_fit(np.ascontiguousarray(xyz(cloud)[50:]))  # the trimmed fit still has 250 others out
-    assert abs(fits.trimmed.radius - want[3]) < 1e-6
+    residual = fitting.radial_residual_values(cloud, fits.all.center, fits.all.radius)
+    keep = fitting._kept(residual, fitting.EXCLUDED)
+    assert not keep[:50].any()
+    want = reference_fit(np.ascontiguousarray(xyz(cloud)[keep]))
+    np.testing.assert_allclose(fits.trimmed.center, want[:3], rtol=0, atol=1e-12)
+    assert fits.trimmed.radius == pytest.approx(want[3], rel=0, abs=1e-12)
+    kept = fitting.radial_residual_values(cloud, fits.trimmed.center, fits.trimmed.radius)[keep]
+    assert fits.trimmed.residual_max == pytest.approx(float(kept.max()), rel=0, abs=1e-15)
