@@ -3,6 +3,8 @@ and the results do not depend on how the frames were spread over processes."""
 
 from __future__ import annotations
 
+import errno
+import os
 import signal
 import subprocess
 import sys
@@ -13,8 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers import SCENARIOS
+from plyfile import PlyData
 
-from allscan_sim import cli, config
+from allscan_sim import cli, cloud, config
 from allscan_sim.cloud import CloudWriter, open_cloud
 from allscan_sim.planning import plan_trajectory
 from allscan_sim.raycast import RayCaster
@@ -156,3 +159,24 @@ def test_scans_do_not_depend_on_the_order_frames_run_in():
     for field in ("frames", "collision", "accepted", "rejected"):
         np.testing.assert_array_equal(getattr(merged, field), getattr(serial, field))
     assert merged.rays_cast == serial.rays_cast
+
+
+@pytest.mark.parametrize("can_link", [True, False])
+def test_cloud_ply_is_the_scan_file_linked_or_copied(tmp_path, monkeypatch, can_link):
+    """The cloud file is a PLY from its first byte (its count written on close); cloud.ply is
+    that file linked, or copied where a link fails (another file system): the same bytes."""
+    points = np.random.default_rng(0).random((1000, 3))
+    with cloud.CloudWriter(tmp_path / "cloud.bin") as writer:
+        writer.append(cloud.records(points, points, np.zeros(1000), np.zeros(1000), 7))
+    if not can_link:
+
+        def refuse(*args):
+            raise OSError(errno.EXDEV, "Invalid cross-device link")
+
+        monkeypatch.setattr(os, "link", refuse)
+    cloud.write_ply(tmp_path / "cloud.ply", tmp_path / "cloud.bin")
+    assert (tmp_path / "cloud.ply").read_bytes() == (tmp_path / "cloud.bin").read_bytes()
+    assert (os.stat(tmp_path / "cloud.ply").st_ino == os.stat(tmp_path / "cloud.bin").st_ino) == can_link
+    vertex = PlyData.read(tmp_path / "cloud.ply")["vertex"]
+    np.testing.assert_array_equal(np.c_[vertex["x"], vertex["y"], vertex["z"]], points)
+    assert set(vertex["frame"]) == {7}
