@@ -24,6 +24,7 @@ import numpy as np
 from .cloud import field
 from .pipeline import Run
 from .planning import WaypointStatus
+from .report import share
 
 HOLE = (214, 39, 40)  # unsampled area
 BACKGROUND = (255, 255, 255)
@@ -246,7 +247,7 @@ def write_png(path: Path, run: Run) -> None:
         ax.plot(*points.T, "kx", ms=5, mew=1.2)
 
     m = run.metrics
-    title = f"{run.job.name}: coverage {m.coverage:.2%} of {m.target_area_mm2 / 1e6:.3f} m²"
+    title = f"{run.job.name}: coverage {share(m.coverage, 2)} of {m.target_area_mm2 / 1e6:.3f} m²"
     if holes.count:
         title += f", {holes.count} hole{'s' if holes.count > 1 else ''}, largest {holes.largest_mm2:,.0f} mm²"
     fig.text(left / fig_w, 1 - 22 / fig_h, title, fontsize=11, fontweight="bold", va="top")

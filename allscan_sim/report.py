@@ -16,6 +16,18 @@ from .planning import WaypointStatus
 UNREACHABLE_SHOWN = 5  # unreachable waypoints listed in the summary (all are in metrics.json)
 
 
+def share(fraction: float, digits: int) -> str:
+    """``fraction`` as a percentage with ``digits`` decimals that never reads 100 % (or 0 %)
+    unless it is: 0.99996 is ">99.9%" to one decimal, not "100.0%"."""
+    text = f"{fraction:.{digits}%}"
+    step = 10.0**-digits
+    if fraction < 1.0 and float(text[:-1]) >= 100.0:
+        return f">{100.0 - step:.{digits}f}%"
+    if fraction > 0.0 and float(text[:-1]) <= 0.0:
+        return f"<{step:.{digits}f}%"
+    return text
+
+
 def _number(x: float) -> str:
     return f"{x:,}" if isinstance(x, int) else f"{x:.4g}"
 
@@ -26,7 +38,7 @@ def check_value(check: CheckResult) -> str:
 
 def _coverage(run: Run) -> str:
     m = run.metrics
-    return f"coverage {m.coverage:.1%} of {m.target_area_mm2 / 1e6:.3f} m²"
+    return f"coverage {share(m.coverage, 1)} of {m.target_area_mm2 / 1e6:.3f} m²"
 
 
 def _gap(run: Run) -> str:
@@ -82,7 +94,8 @@ def _deviation(run: Run) -> str:
         f"deviation from the part: mean {d.mean_mm:+.4f} mm, sigma {d.sigma_mm:.4f} mm "
         f"({_predicted(run)}), "
         f"P5/P95 {d.p5_mm:+.4f}/{d.p95_mm:+.4f} mm, "
-        f"min/max {d.min_mm:+.4f}/{d.max_mm:+.4f} mm; {d.within_tolerance:.1%} within ±{d.tolerance_mm:g} mm"
+        f"min/max {d.min_mm:+.4f}/{d.max_mm:+.4f} mm; "
+        f"{share(d.within_tolerance, 1)} within ±{d.tolerance_mm:g} mm"
     )
 
 
@@ -188,7 +201,7 @@ def markdown(run: Run, *, picture: str | None = None) -> str:
     lines = [
         f"# Scan of `{run.job.name}`: {verdict}",
         "",
-        f"Coverage **{m.coverage:.2%}** of {m.target_area_mm2 / 1e6:.4f} m² ({_gap(run)}); "
+        f"Coverage **{share(m.coverage, 2)}** of {m.target_area_mm2 / 1e6:.4f} m² ({_gap(run)}); "
         f"{_qualified(run)}.",
         "",
         "| check | value | threshold | result |",
@@ -225,7 +238,7 @@ def markdown(run: Run, *, picture: str | None = None) -> str:
     lines += [
         "| metric | value |",
         "|---|---|",
-        f"| coverage | {m.coverage:.2%} of {m.target_area_mm2 / 1e6:.4f} m² "
+        f"| coverage | {share(m.coverage, 2)} of {m.target_area_mm2 / 1e6:.4f} m² "
         f"({m.cells_covered}/{m.cells} cells wholly covered) |",
         f"| qualified density (points/mm²) | 5th percentile {d.p5:.3f}, median {d.median:.3f} "
         "(covered cells) |",
@@ -235,7 +248,7 @@ def markdown(run: Run, *, picture: str | None = None) -> str:
             f"| deviation from the part (mm) | mean {dev.mean_mm:+.4f}, σ {dev.sigma_mm:.4f} "
             f"({_predicted(run)}), RMS {dev.rms_mm:.4f}, "
             f"P5/P95 {dev.p5_mm:+.4f}/{dev.p95_mm:+.4f}, min/max {dev.min_mm:+.4f}/{dev.max_mm:+.4f}; "
-            f"{dev.within_tolerance:.2%} within ±{dev.tolerance_mm:g} |"
+            f"{share(dev.within_tolerance, 2)} within ±{dev.tolerance_mm:g} |"
         )
     lines += [
         f"| points / frames / rays | {m.points:,} / {m.frames:,} / {m.rays_cast:,} |",

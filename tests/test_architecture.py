@@ -35,7 +35,8 @@ LAYERS: list[set[str]] = [
     {"job"},
     {"scenario"},
     {"pipeline"},
-    {"report", "picture"},
+    {"report"},
+    {"picture"},
     {"junit"},
     {"outputs"},
     {"record"},
@@ -51,8 +52,8 @@ LAYERS: list[set[str]] = [
     {"cli"},
     {"__main__", "__init__"},
 ]
-# (importer, imported): Rerun only when a recording is made
-DEFERRED_ALLOWED = {("cli", "record"), ("study", "record")}
+# (importer, imported): Rerun only when a recording is made; http.server only for `allscan view`
+DEFERRED_ALLOWED = {("cli", "record"), ("cli", "viewer"), ("study", "record")}
 
 
 def module_name(path: Path) -> str:

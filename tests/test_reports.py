@@ -15,7 +15,7 @@ import xmlschema
 from helpers import ROOT, SCENARIOS
 from PIL import Image
 
-from allscan_sim import outputs, paths, picture, pipeline
+from allscan_sim import outputs, paths, picture, pipeline, report
 from allscan_sim.cli import main
 from allscan_sim.scenario import Scenario
 
@@ -116,3 +116,12 @@ def test_coverage_png_draws_the_missed_area_in_the_hole_colour(tmp_path):
     assert missed.sum() > 10_000
     assert hole[missed].mean() > 0.95  # all but where a circle, a label or a line is drawn over it
     assert hole[~missed].mean() < 0.002  # sampled area is never drawn as a hole (edges aside)
+
+
+@pytest.mark.parametrize(
+    ("fraction", "digits", "text"),
+    [(1.0, 1, "100.0%"), (0.99996, 1, ">99.9%"), (0.99996, 2, ">99.99%"), (0.9994, 1, "99.9%"),
+     (0.0, 1, "0.0%"), (1e-5, 1, "<0.1%"), (0.5, 2, "50.00%")],
+)  # fmt: skip
+def test_a_share_reads_100_or_0_percent_only_when_it_is(fraction, digits, text):
+    assert report.share(fraction, digits) == text
