@@ -20,7 +20,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
-from numpy.lib.recfunctions import structured_to_unstructured
+from numpy.lib.stride_tricks import as_strided
 
 # One record per accepted point: the vertex layout of cloud.ply (binary little endian).
 RECORD = np.dtype(
@@ -37,6 +37,8 @@ RECORD = np.dtype(
         ("quality", "u1"),  # 0 qualified; else the first quality limit it fails (quality.Exclusion)
     ]
 )  # fmt: skip
+POSITION_BYTES = 24  # x, y, z: the first three fields of a record (xyz and positions read them so)
+assert RECORD.fields is not None and [RECORD.fields[k][1] for k in "xyz"] == [0, 8, 16]
 PLY_TYPES = {"<f8": "double", "<f4": "float", "<i4": "int", "|u1": "uchar"}
 CHUNK = 1 << 20  # records per chunk when a pass must touch every point
 
@@ -78,7 +80,7 @@ class CloudWriter:
         self.close()
 
     def append(self, records: np.ndarray) -> None:
-        self._file.write(memoryview(np.ascontiguousarray(records, dtype=RECORD)).cast("B"))
+        self._file.write(np.ascontiguousarray(records, dtype=RECORD).data)  # the bytes, no copy
         self.count += len(records)
 
     def append_file(self, path: Path) -> None:
@@ -147,8 +149,10 @@ def field(cloud: np.ndarray, name: str) -> np.ndarray:
 
 
 def xyz(cloud: np.ndarray) -> np.ndarray:
-    """Positions (N, 3) float64 of records: a strided view, no copy."""
-    return structured_to_unstructured(cloud[["x", "y", "z"]], copy=False)
+    """Positions (N, 3) float64 of records: a strided view, no copy (x, y and z are a record's
+    first 24 bytes)."""
+    x = cloud["x"]
+    return as_strided(x, shape=(len(x), 3), strides=(x.strides[0], 8), writeable=x.flags.writeable)
 
 
 def positions(records: np.ndarray) -> np.ndarray:
@@ -157,10 +161,6 @@ def positions(records: np.ndarray) -> np.ndarray:
     rows = records if records.flags.c_contiguous else np.ascontiguousarray(records)
     raw = rows.view(np.uint8).reshape(len(rows), RECORD.itemsize)
     return np.ascontiguousarray(raw[:, :POSITION_BYTES]).view("<f8")
-
-
-POSITION_BYTES = 24  # x, y, z: the first three fields of a record
-assert [RECORD.fields[k][1] for k in "xyz"] == [0, 8, 16]  # the layout positions reads
 
 
 def write_ply(path: Path, cloud_path: Path) -> None:

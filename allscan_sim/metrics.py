@@ -316,7 +316,7 @@ def compute(
     *,
     target: TargetCells,
     cloud: np.ndarray,
-    point_cells: np.ndarray,
+    qualified_per_cell: np.ndarray,
     samples: Samples,
     sampled: np.ndarray,
     holes: Holes,
@@ -334,8 +334,8 @@ def compute(
     wall_time: Mapping[str, float],
     environment: Mapping[str, Any] | None = None,
 ) -> Metrics:
-    """The metrics of a scan: its ``cloud`` records (their quality and deviation filled in) with
-    each point's target cell (``point_cells``, ``locate_cloud``), the coverage ``samples`` and
+    """The metrics of a scan: its ``cloud`` records (their quality and deviation filled in), the
+    qualified points of each target cell (``qualified_per_cell`` (M,)), the coverage ``samples`` and
     which are ``sampled``, the ``holes``, the points per ``quality.Exclusion`` code
     (``exclusions``), the ``deviation``, the waypoints and what became of them, the trajectory
     and its frames' scans. ``wall_time`` holds the simulation's stage times (s) and their ``total``."""
@@ -345,9 +345,8 @@ def compute(
     standoff_stats = Stats.of(np.abs(standoff, out=standoff))
     del standoff
     incidence_stats = Stats.of(field(cloud, "incidence_deg"))
-    counts = cell_counts(target, point_cells[field(cloud, "quality") == 0])
     covered = samples.cell_fraction(sampled, target.centers) >= COVERED
-    density = counts[covered] / (target.areas[covered] * 1e6)  # qualified points per mm²
+    density = qualified_per_cell[covered] / (target.areas[covered] * 1e6)  # qualified points per mm²
     tr = trajectory
     reach = tr.reachable
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from . import junit, picture, report
 from .acceptance import AcceptanceResult
-from .cloud import CHUNK, chunks, field, write_ply
+from .cloud import CHUNK, chunks, write_ply
 from .errors import AllscanError
 from .pipeline import Run
 from .planning import WAYPOINT_STATUSES
@@ -185,8 +185,7 @@ def write_cells_csv(path: Path, run: Run) -> None:
     cells = run.point_cells
     inside = cells >= 0
     points = np.bincount(cells[inside], minlength=m)
-    good = inside & (field(cloud, "quality") == 0)
-    qualified = np.bincount(cells[good], minlength=m)
+    qualified = run.qualified_per_cell
     total, squares = np.zeros(m), np.zeros(m)
     for start, chunk in zip(range(0, len(cloud), CHUNK), chunks(cloud), strict=True):  # memory flat
         c = cells[start : start + CHUNK]

@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .cloud import field
 from .pipeline import Run
 from .planning import WaypointStatus
 from .report import share
@@ -103,9 +102,7 @@ def colormap(values: np.ndarray, low: float, high: float, anchors: np.ndarray) -
 
 def cell_density(run: Run) -> np.ndarray:
     """Qualified points per mm² of each target cell (M,)."""
-    target = run.job.target
-    good = run.point_cells[(field(run.cloud, "quality") == 0) & (run.point_cells >= 0)]
-    return np.bincount(good, minlength=len(target)) / (target.areas * 1e6)
+    return run.qualified_per_cell / (run.job.target.areas * 1e6)
 
 
 def raster(run: Run) -> tuple[np.ndarray, Raster, tuple[float, float]]:

@@ -21,11 +21,12 @@ import numpy as np
 
 from . import deviation
 from .checks import CheckResult
+from .cloud import field as cloud_field
 from .cloud import open_cloud
 from .coverage import Holes, Sampler, find_holes
 from .estimate import MAX_POINTS, Estimate, check_points
 from .job import ScanJob
-from .metrics import Metrics, compute, locate_cloud
+from .metrics import Metrics, cell_counts, compute, locate_cloud
 from .paths import Waypoints
 from .planning import (
     Orientations,
@@ -52,7 +53,8 @@ class Run:
 
     ``cloud`` holds the accepted points as records (``cloud.RECORD``, their quality and
     deviation filled in), memory-mapped from ``cloud_path`` in frame order; ``point_cells`` (P,)
-    is each point's target cell (-1 outside); ``sampled_at`` (S,) the frame at which each of the
+    is each point's target cell (-1 outside), ``qualified_per_cell`` (M,) the qualified points of
+    each target cell; ``sampled_at`` (S,) the frame at which each of the
     job's coverage samples was first sampled (-1: never), ``holes`` the unsampled regions."""
 
     job: ScanJob
@@ -64,6 +66,7 @@ class Run:
     cloud: np.ndarray
     cloud_path: Path
     point_cells: np.ndarray
+    qualified_per_cell: np.ndarray
     sampled_at: np.ndarray
     holes: Holes
     metrics: Metrics
@@ -266,11 +269,12 @@ def evaluate(
     del writable
     cloud = open_cloud(cloud_path)
     point_cells = locate_cloud(job.target, cloud)
+    qualified_per_cell = cell_counts(job.target, point_cells[cloud_field(cloud, "quality") == 0])
     sampler = Sampler(job.samples, job.coverage.max_gap)
     sampler.mark_cloud(cloud)
     holes = find_holes(job.samples, sampler.sampled)
     metrics = compute(
-        target=job.target, cloud=cloud, point_cells=point_cells, samples=job.samples,
+        target=job.target, cloud=cloud, qualified_per_cell=qualified_per_cell, samples=job.samples,
         sampled=sampler.sampled, holes=holes, quality=job.quality, exclusions=exclusions,
         deviation=deviations, rule=job.coverage, waypoints=waypoints, outcome=outcome,
         trajectory=trajectory, scans=scans, surface=job.surface, speed=job.speed,
@@ -280,6 +284,7 @@ def evaluate(
     return Run(
         job=job, workcell=cell, waypoints=waypoints, outcome=outcome, trajectory=trajectory,
         scans=scans, cloud=cloud, cloud_path=cloud_path, point_cells=point_cells,
+        qualified_per_cell=qualified_per_cell,
         sampled_at=sampler.sampled_at, holes=holes, metrics=metrics, checks=checks,
         metrics_seconds=time.perf_counter() - t0, workdir=workdir,
     )  # fmt: skip

@@ -51,8 +51,7 @@ from rerun_loader_mjcf import MJCFLogger
 
 from . import report, transforms
 from .acceptance import AcceptanceResult
-from .cloud import CHUNK, field, release, xyz
-from .metrics import cell_counts
+from .cloud import CHUNK, release, xyz
 from .pipeline import Run
 from .planning import WAYPOINT_STATUSES
 from .raycast import REJECT_REASONS
@@ -413,8 +412,7 @@ def _log_part(rec: rr.RecordingStream, run: Run) -> None:
     mesh = part_mesh(run)
     target, tr, samples = run.job.target, run.trajectory, run.job.samples
     cell_of_vertex = target.locate(mesh.vertices)
-    counts = cell_counts(target, run.point_cells[field(run.cloud, "quality") == 0])
-    density = counts / (target.areas * 1e6)
+    density = run.qualified_per_cell / (target.areas * 1e6)
     covered_final = run.cell_fraction > 0
     low, high = np.percentile(density[covered_final], [5, 95]) if covered_final.any() else (0.0, 1.0)
     rec.log(
