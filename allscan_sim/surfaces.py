@@ -34,7 +34,7 @@ if TYPE_CHECKING:
 MAX_SMALL_FACES = 4_000_000  # faces of a subdivided mesh part (target cells, display): ~0.5 GB
 MAX_SAMPLES = 10_000_000  # coverage samples of a target region: ~0.5 GB with their tree
 SAMPLE_EDGE = 1.5  # mesh coverage samples: faces with edges up to 1.5 sample spacings (~1 spacing²)
-CORNER_CHUNK = 50_000  # faces per block when smoothing corner normals
+CORNER_BLOCK = 400_000  # face corners x neighbours per block when smoothing corner normals (~30 MB)
 
 
 @dataclass(frozen=True)
@@ -418,18 +418,32 @@ class MeshSurface:
         """(F, 3, 3) unit normal at each corner of each face (see the class docstring)."""
         mesh = self.mesh
         face_normals, areas, faces = mesh.face_normals, mesh.area_faces, mesh.faces
-        around = mesh.vertex_faces  # (V, D) faces around each vertex, -1 padded
         limit = np.cos(self.crease_angle) - 1e-9
+        # The faces around each vertex, descending (trimesh's vertex_faces order, which fixes the
+        # sums' order), as runs of one array: not trimesh's (V, max degree) padding, which a vertex
+        # shared by hundreds of faces (a UV sphere's pole) makes gigabytes of in the blocks below.
+        flat = faces.ravel()
+        around = (flat.size - 1 - np.argsort(flat[::-1], kind="stable")) // 3
+        counts = np.bincount(faces.ravel(), minlength=len(mesh.vertices))
+        starts = np.cumsum(counts) - counts
+        width = counts[faces].max(axis=1)  # (F,) the most faces around one of a face's corners
         out = np.empty((len(faces), 3, 3))
-        for start in range(0, len(faces), CORNER_CHUNK):  # bounded memory: chunk x 3 x D x 3
-            f = slice(start, start + CORNER_CHUNK)
-            neighbours = around[faces[f]]  # (n, 3, D)
-            normals = face_normals[np.maximum(neighbours, 0)]  # (n, 3, D, 3)
-            near = (neighbours >= 0) & (np.einsum("nkdc,nc->nkd", normals, face_normals[f]) >= limit)
-            summed = np.einsum(
-                "nkd,nkdc->nkc", np.where(near, areas[np.maximum(neighbours, 0)], 0.0), normals
-            )
-            out[f] = summed / np.linalg.norm(summed, axis=-1, keepdims=True)
+        for w in np.unique(width):  # faces alike in width together, in blocks of bounded memory
+            same, slot, block = np.flatnonzero(width == w), np.arange(w), max(1, CORNER_BLOCK // int(w))
+            for start in range(0, len(same), block):  # block x 3 x w x 3 normals
+                f = same[start : start + block]
+                corner = faces[f]  # (n, 3)
+                neighbours = np.where(
+                    slot < counts[corner][..., None],
+                    around[np.minimum(starts[corner][..., None] + slot, len(around) - 1)],
+                    -1,
+                )  # (n, 3, w)
+                normals = face_normals[np.maximum(neighbours, 0)]  # (n, 3, w, 3)
+                near = (neighbours >= 0) & (np.einsum("nkdc,nc->nkd", normals, face_normals[f]) >= limit)
+                summed = np.einsum(
+                    "nkd,nkdc->nkc", np.where(near, areas[np.maximum(neighbours, 0)], 0.0), normals
+                )
+                out[f] = summed / np.linalg.norm(summed, axis=-1, keepdims=True)
         return out
 
     def bounds(self) -> np.ndarray:
