@@ -80,15 +80,19 @@ class MeshIntersector:
         outward face normal (n, 3)); distance is +inf and face -1 where a ray misses. The
         distance is Embree's, refined in double precision on the hit triangle's plane."""
         n = len(directions)
-        origins = np.broadcast_to(np.asarray(origin, dtype=np.float32), (n, 3))
-        hit = self._scene.run(
-            np.ascontiguousarray(origins), np.ascontiguousarray(directions, dtype=np.float32), output=1
-        )
-        face = hit["primID"].astype(np.int64)
+        origins = np.ascontiguousarray(np.broadcast_to(np.asarray(origin, dtype=np.float32), (n, 3)))
+        rays = np.ascontiguousarray(directions, dtype=np.float32)
+        face = self._scene.run(origins, rays).astype(np.int64)  # the hit triangles alone: no records
         missed = face < 0
         safe = np.where(missed, 0, face)
-        normal = self.face_normals[safe]
+        normal = np.take(self.face_normals, safe, axis=0)
         along = np.einsum("ij,ij->i", directions, normal)
-        exact = np.einsum("ij,ij->i", self._corner[safe] - origin, normal) / np.where(along == 0, 1.0, along)
-        distance = np.where(np.abs(along) > 1e-9, exact, hit["tfar"].astype(float))
-        return np.where(missed, np.inf, distance), np.where(missed, -1, face), normal
+        exact = np.einsum("ij,ij->i", np.take(self._corner, safe, axis=0) - origin, normal) / np.where(
+            along == 0, 1.0, along
+        )
+        distance = np.where(missed, np.inf, exact)
+        grazing = np.flatnonzero(~missed & (np.abs(along) <= 1e-9))  # along the plane: Embree's distance
+        if len(grazing):
+            tfar = self._scene.run(origins[grazing], rays[grazing], query="DISTANCE")
+            distance[grazing] = tfar.astype(float)
+        return distance, np.where(missed, -1, face), normal
