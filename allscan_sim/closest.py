@@ -167,14 +167,15 @@ class MeshDistance:
         return out
 
     def _block(self, points: np.ndarray, hint: np.ndarray) -> np.ndarray:
-        out = np.empty(len(points))
-        face = np.maximum(hint, 0)
-        plane = np.einsum("ij,ij->i", points, self.face_normals[face]) - self._offset[face]
+        face = np.maximum(hint, 0)  # gathers by np.take: faster than indexing, the same values
+        plane = np.einsum("ij,ij->i", points, np.take(self.face_normals, face, axis=0)) - self._offset[face]
         # Distance of the point to each edge's line, inward (= its foot's: the edges are in-plane).
-        to_edges = np.einsum("nkj,nj->nk", self._inward[face], points) - self._edge_offset[face]
+        to_edges = np.einsum("nkj,nj->nk", np.take(self._inward, face, axis=0), points) - np.take(
+            self._edge_offset, face, axis=0
+        )
         nearest_edge = np.minimum(np.minimum(to_edges[:, 0], to_edges[:, 1]), to_edges[:, 2])
         certain = (hint >= 0) & (nearest_edge >= np.abs(plane) + 1e-12)
-        out[certain] = plane[certain]
+        out = plane  # the certain points' distances; the others' replaced below
         rest = np.flatnonzero(~certain)
         if len(rest):
             p = points[rest]

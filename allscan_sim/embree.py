@@ -82,9 +82,9 @@ class MeshIntersector:
         n = len(directions)
         origins = np.ascontiguousarray(np.broadcast_to(np.asarray(origin, dtype=np.float32), (n, 3)))
         rays = np.ascontiguousarray(directions, dtype=np.float32)
-        face = self._scene.run(origins, rays).astype(np.int64)  # the hit triangles alone: no records
+        face = self._scene.run(origins, rays)  # (n,) int32, -1 on a miss: the hit triangles alone
         missed = face < 0
-        safe = np.where(missed, 0, face)
+        safe = np.maximum(face, 0)
         normal = np.take(self.face_normals, safe, axis=0)
         along = np.einsum("ij,ij->i", directions, normal)
         exact = np.einsum("ij,ij->i", np.take(self._corner, safe, axis=0) - origin, normal) / np.where(
@@ -95,4 +95,4 @@ class MeshIntersector:
         if len(grazing):
             tfar = self._scene.run(origins[grazing], rays[grazing], query="DISTANCE")
             distance[grazing] = tfar.astype(float)
-        return distance, np.where(missed, -1, face), normal
+        return distance, face.astype(np.int64), normal
