@@ -92,6 +92,30 @@ def test_mesh_cells_about_equal_area_and_sum_to_the_region(tmp_path):
     np.testing.assert_allclose(boxed.area, top_area, rtol=1e-9)
 
 
+@pytest.mark.parametrize("crease_deg", [0.0, 30.0, 180.0])
+def test_mesh_corner_normals_match_a_corner_by_corner_sum(crease_deg):
+    """Each corner's normal is the area-weighted sum of the normals of the faces around its vertex
+    within the crease angle of its own face (a loop over corners here), also at a UV sphere's
+    poles, each shared by 128 faces; there, by symmetry, the smoothed normal is the axis."""
+    mesh = trimesh.creation.uv_sphere(radius=0.5, count=[16, 64])
+    surface = MeshSurface(mesh, crease_angle=np.radians(crease_deg))
+    normals, areas, faces = mesh.face_normals, mesh.area_faces, mesh.faces
+    limit = np.cos(np.radians(crease_deg)) - 1e-9
+    for f, corners in enumerate(faces):
+        for k, v in enumerate(corners):
+            around = np.flatnonzero((faces == v).any(axis=1))
+            near = around[normals[around] @ normals[f] >= limit]
+            expected = (areas[near, None] * normals[near]).sum(axis=0)
+            np.testing.assert_allclose(
+                surface.corner_normals[f, k], expected / np.linalg.norm(expected), rtol=0, atol=1e-12
+            )
+    pole = np.flatnonzero(np.isclose(np.abs(mesh.vertices[:, 2]), 0.5))
+    assert np.bincount(faces.ravel())[pole].min() == 128
+    if crease_deg == 180.0:
+        at_pole = np.isin(faces, pole)
+        np.testing.assert_allclose(np.abs(surface.corner_normals[at_pole][:, 2]), 1.0, rtol=0, atol=1e-12)
+
+
 def test_mesh_load_errors(tmp_path):
     """MeshSurface.load names its own field (``path``); the scenario names the key (test_validation)."""
     with pytest.raises(SpecError, match="^path: mesh file not found") as info:
