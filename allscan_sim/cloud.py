@@ -123,8 +123,11 @@ def open_cloud(path: Path, *, writable: bool = False) -> np.ndarray:
 
 
 def chunks(cloud: np.ndarray, size: int = CHUNK) -> Iterator[np.ndarray]:
-    """Consecutive slices of at most ``size`` records; a memory map's pages are released after
-    each (``release``), so the resident memory stays flat in the cloud's size."""
+    """Consecutive slices spanning at most ``size`` records of the buffer (a strided view's, such
+    as every 16th record, hold fewer); a memory map's pages are released after each
+    (``release``), so the resident memory stays flat in the cloud's size."""
+    step = abs(cloud.strides[0]) // cloud.itemsize if len(cloud) > 1 else 1
+    size = max(1, size // max(1, step))
     for start in range(0, len(cloud), size):
         yield cloud[start : start + size]
         release(cloud)

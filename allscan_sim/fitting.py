@@ -72,7 +72,8 @@ def sphere_fits(
     full = SphereFit(center, radius, *_summary(residual), len(cloud), *nominal)
     keep = _kept(residual, exclude)
     if gram is not None:
-        step = _solve(gram - _gram(cloud[np.flatnonzero(~keep)], center, radius))
+        dropped = np.concatenate(list(_selected(cloud, ~keep)))  # gathered chunk by chunk: memory flat
+        step = _solve(gram - _gram(dropped, center, radius))
         center, radius = center + step[:3], radius + float(step[3])
     center, radius, _ = _fit(cloud, keep=keep, start=(center, radius), residuals=residual)
     return SphereFits(full, SphereFit(center, radius, *_summary(residual, keep), int(keep.sum()), *nominal))

@@ -60,9 +60,14 @@ def locate_cloud(target: TargetCells, cloud: np.ndarray) -> np.ndarray:
     return out
 
 
-def cell_counts(target: TargetCells, point_cells: np.ndarray) -> np.ndarray:
-    """Points per target cell (M,), from each point's cell (-1: outside)."""
-    return np.bincount(point_cells[point_cells >= 0], minlength=len(target))
+def qualified_counts(target: TargetCells, cloud: np.ndarray, point_cells: np.ndarray) -> np.ndarray:
+    """Qualified records (quality 0) per target cell (M,), from each record's cell
+    (``locate_cloud``; -1 outside), in chunks."""
+    counts = np.zeros(len(target), dtype=np.int64)
+    for start, chunk in zip(range(0, len(cloud), CHUNK), chunks(cloud), strict=True):
+        cells = point_cells[start : start + len(chunk)]
+        counts += np.bincount(cells[(chunk["quality"] == 0) & (cells >= 0)], minlength=len(target))
+    return counts
 
 
 @dataclass(frozen=True)

@@ -21,12 +21,11 @@ import numpy as np
 
 from . import deviation
 from .checks import CheckResult
-from .cloud import field as cloud_field
 from .cloud import open_cloud
 from .coverage import Holes, Sampler, find_holes
 from .estimate import MAX_POINTS, Estimate, check_points
 from .job import ScanJob
-from .metrics import Metrics, cell_counts, compute, locate_cloud
+from .metrics import Metrics, compute, locate_cloud, qualified_counts
 from .paths import Waypoints
 from .planning import (
     Orientations,
@@ -269,7 +268,7 @@ def evaluate(
     del writable
     cloud = open_cloud(cloud_path)
     point_cells = locate_cloud(job.target, cloud)
-    qualified_per_cell = cell_counts(job.target, point_cells[cloud_field(cloud, "quality") == 0])
+    qualified_per_cell = qualified_counts(job.target, cloud, point_cells)
     sampler = Sampler(job.samples, job.coverage.max_gap)
     sampler.mark_cloud(cloud)
     holes = find_holes(job.samples, sampler.sampled)

@@ -3,12 +3,14 @@ for its algebraic start and large enough for its subsample start, with and witho
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
 from allscan_sim import fitting
-from allscan_sim.cloud import records, xyz
+from allscan_sim.cloud import CloudWriter, chunks, open_cloud, records, xyz
 
 CENTER, RADIUS = np.array([1.8, -0.05, 0.3]), 0.15
 
@@ -72,3 +74,40 @@ def test_trimmed_fit_is_the_least_squares_sphere_of_the_records_kept(count):
     assert fits.trimmed.radius == pytest.approx(want[3], rel=0, abs=1e-12)
     kept = fitting.radial_residual_values(cloud, fits.trimmed.center, fits.trimmed.radius)[keep]
     assert fits.trimmed.residual_max == pytest.approx(float(kept.max()), rel=0, abs=1e-15)
+
+
+def test_chunks_of_a_strided_view_span_at_most_a_chunk_of_the_buffer():
+    """Every 16th record of a cloud: each chunk covers at most ``size`` records of the file (its
+    pages are what a pass holds resident before they are released), not ``size`` of the view."""
+    cloud = sphere_cloud(10_000)
+    for view in (cloud, cloud[::16], cloud[::16][::16], cloud[3::7]):
+        parts = list(chunks(view, size=256))
+        assert sum(len(p) for p in parts) == len(view)
+        assert np.concatenate(parts).tobytes() == view.tobytes()
+        span = max((len(p) - 1) * p.strides[0] + p.itemsize for p in parts)
+        assert span <= 256 * cloud.itemsize
+
+
+def mapped_kib(path) -> int:
+    """Resident KiB of this process's mappings of ``path`` (/proc/self/smaps)."""
+    total, inside = 0, False
+    for line in Path("/proc/self/smaps").read_text().splitlines():
+        if line[:1].isalnum() and "-" in line.split()[0]:  # a mapping's first line
+            inside = line.endswith(str(path))
+        elif inside and line.startswith("Rss:"):
+            total += int(line.split()[1])
+    return total
+
+
+@pytest.mark.skipif(not Path("/proc/self/smaps").exists(), reason="needs Linux's /proc/self/smaps")
+def test_sphere_fits_leave_no_page_of_a_mapped_cloud_resident(tmp_path, monkeypatch):
+    """The fits read a memory-mapped cloud chunk by chunk, releasing each chunk's pages, the
+    left-out records' gather included (an index into the whole map keeps most of it resident):
+    nothing of the map is resident at any step's solve."""
+    path = tmp_path / "cloud.ply"
+    with CloudWriter(path) as writer:
+        writer.append(sphere_cloud(fitting.SUBSAMPLE * fitting.MIN_SUBSAMPLED + 3))
+    resident, solve = [], fitting._solve
+    monkeypatch.setattr(fitting, "_solve", lambda gram: resident.append(mapped_kib(path)) or solve(gram))
+    fitting.sphere_fits(open_cloud(path), nominal_center=CENTER, nominal_radius=RADIUS)
+    assert len(resident) >= 3 and max(resident) <= 64  # KiB of a 64 MB file
