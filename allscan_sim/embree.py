@@ -15,8 +15,13 @@ from __future__ import annotations
 
 import functools
 import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+
+MIN_THREAD_RAYS = (
+    20_000  # rays a thread at least: a smaller cast is split over fewer threads (a hand-off ~0.1 ms)
+)
 
 
 @functools.cache
@@ -30,11 +35,12 @@ def available() -> bool:
 
 
 def use_one_thread() -> bool:
-    """Size Embree's thread pool in this process to one thread (for worker processes that must
-    not oversubscribe the cores). embreex offers no device configuration, but Embree's TBB reads
-    the CPU affinity mask once, when its first device starts: the first device is made under a
-    one-CPU mask, which is then restored. Returns whether it was applied (False where embreex or
-    affinity masks are missing, or a device already started)."""
+    """Size Embree's thread pool in this process to one thread, and cast on one thread (for
+    worker processes that must not oversubscribe the cores). embreex offers no device
+    configuration, but Embree's TBB reads the CPU affinity mask once, when its first device
+    starts: the first device is made under a one-CPU mask, which is then restored. Returns
+    whether it was applied (False where embreex or affinity masks are missing, or a device
+    already started)."""
     global _one_thread
     if not available() or not hasattr(os, "sched_setaffinity") or _started:
         return _one_thread
@@ -52,6 +58,22 @@ def one_thread() -> bool:
     """Whether ``use_one_thread`` sized Embree's pool in this process."""
     return _one_thread
 
+
+@functools.cache
+def _cores() -> int:
+    """The cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+@functools.cache
+def _threads() -> ThreadPoolExecutor:
+    """This process's threads for Embree's casts, one a core (embreex releases the GIL while it
+    traverses, so a cast split over them is up to that many times faster)."""
+    return ThreadPoolExecutor(_cores(), thread_name_prefix="embree")
+
+
+if hasattr(os, "register_at_fork"):  # a forked child has none of its parent's threads
+    os.register_at_fork(after_in_child=_threads.cache_clear)
 
 _started = False  # a MeshIntersector (an Embree device) was made in this process
 _one_thread = False
@@ -82,7 +104,7 @@ class MeshIntersector:
         n = len(directions)
         origins = np.ascontiguousarray(np.broadcast_to(np.asarray(origin, dtype=np.float32), (n, 3)))
         rays = np.ascontiguousarray(directions, dtype=np.float32)
-        face = self._scene.run(origins, rays)  # (n,) int32, -1 on a miss: the hit triangles alone
+        face = self._first_faces(origins, rays)
         missed = face < 0
         safe = np.maximum(face, 0)
         normal = np.take(self.face_normals, safe, axis=0)
@@ -96,3 +118,15 @@ class MeshIntersector:
             tfar = self._scene.run(origins[grazing], rays[grazing], query="DISTANCE")
             distance[grazing] = tfar.astype(float)
         return distance, face.astype(np.int64), normal
+
+    def _first_faces(self, origins: np.ndarray, rays: np.ndarray) -> np.ndarray:
+        """The triangle each ray (n,) hits first, int32, -1 on a miss (Embree's hit triangles
+        alone, no per-ray records): split over ``_threads`` in order, unless a worker process
+        was kept to one thread (``use_one_thread``). Each ray's answer is its own, so the split
+        changes no bit."""
+        parts = 1 if _one_thread else min(_cores(), len(rays) // MIN_THREAD_RAYS)
+        if parts <= 1:
+            return self._scene.run(origins, rays)
+        cuts = np.linspace(0, len(rays), parts + 1).astype(int)
+        runs = _threads().map(lambda a, b: self._scene.run(origins[a:b], rays[a:b]), cuts[:-1], cuts[1:])
+        return np.concatenate(list(runs))

@@ -803,7 +803,8 @@ class _FaceLocator:
     reach: float
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
-        distance, nearest = self.tree.query(points, distance_upper_bound=self.reach)  # inf if none near
+        # inf if none near; on every core (each point's answer is its own: the same bits)
+        distance, nearest = self.tree.query(points, distance_upper_bound=self.reach, workers=-1)
         last = len(self.face_owner) - 1
         return np.where(np.isfinite(distance), self.face_owner[np.minimum(nearest, last)], -1)
 

@@ -8,6 +8,7 @@ import platform
 import mujoco
 import numpy as np
 import pytest
+import trimesh
 from helpers import ROBOT, SCENARIOS, workcell_of, workcell_with_boxes
 
 from allscan_sim import embree, kinematics, workcell
@@ -206,6 +207,25 @@ def test_embree_part_rays_equal_mujoco_mesh_rays(rng):
         np.testing.assert_allclose(n1[on_part], n2[on_part], atol=1e-4)  # MuJoCo keeps meshes in float32
         part_hits += int(on_part.sum())
     assert part_hits > 800
+
+
+@pytest.mark.skipif(not embree.available(), reason="embreex has no wheel for this platform")
+def test_embree_casts_split_over_threads_equal_one_thread(rng, monkeypatch):
+    """A large cast is split over the cores' threads: the same faces and distances, bit for bit,
+    as one call on one thread (a worker process's)."""
+    mesh = trimesh.creation.icosphere(subdivisions=4, radius=0.2)
+    part = embree.MeshIntersector(mesh.vertices, mesh.faces, mesh.face_normals)
+    directions = rng.normal(size=(50_001, 3)) * [0.3, 0.3, 0.0] + [0.0, 0.0, -1.0]
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    origin = np.array([0.01, -0.02, 0.6])
+    monkeypatch.setattr(embree, "MIN_THREAD_RAYS", 1_000)
+    monkeypatch.setattr(embree, "_cores", lambda: 7)  # more threads than cores: still in order
+    split = part.cast(origin, directions)
+    monkeypatch.setattr(embree, "_one_thread", True)
+    alone = part.cast(origin, directions)
+    assert (split[1] >= 0).mean() > 0.3
+    for a, b in zip(split, alone, strict=True):
+        assert a.tobytes() == b.tobytes()
 
 
 def scene_cells():
