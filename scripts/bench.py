@@ -894,6 +894,7 @@ def bench_evaluation(millions: int, repeat: int) -> str:
 
 # -- issue 15: faster than real time at the real measurement rate ---------------------------
 
+STARTUP_REPEAT = 5  # the start-up is the best of at least this many processes (0.4 s each; shared cores)
 FIRST_FRAME_PROBE = """
 import os, sys, time
 t0 = time.perf_counter()
@@ -1070,7 +1071,7 @@ def bench_targets(size: int, repeat: int) -> str:
     with tempfile.TemporaryDirectory() as tmp:
         (Path(tmp) / "s.toml").write_text(scenario_text(dense, quick))
         starts = []
-        for _ in range(repeat + 1):  # the first writes the bytecode caches
+        for _ in range(max(repeat, STARTUP_REPEAT) + 1):  # the first writes the bytecode caches
             t0 = time.perf_counter()
             started(
                 [sys.executable, "-c", FIRST_FRAME_PROBE, f"{tmp}/s.toml", "--out", f"{tmp}/o{len(starts)}"],
@@ -1078,7 +1079,12 @@ def bench_targets(size: int, repeat: int) -> str:
             )
             starts.append(time.perf_counter() - t0)
     start = min(starts[1:])
-    verdict("start-up of `allscan run` before the first frame (s)", f"{start:.3f}", start / 0.5, start < 0.5)
+    verdict(
+        f"start-up of `allscan run` before the first frame (s, best of {len(starts) - 1})",
+        f"{start:.3f}",
+        start / 0.5,
+        start < 0.5,
+    )
 
     sphere = measure_process(scenario_text(dense, quick))
     m = sphere["metrics"]
