@@ -91,6 +91,41 @@ Measured with cProfile / line_profiler on the default scenario (numbers from thi
   (`cloud.chunks`) keeps the resident memory flat in the cloud's size.
 - **Subdividing a sliver mesh explodes:** the hub's 2 560 faces became 369 k at edges ≤ cell/3;
   cell/2 halves the target set-up (1.7 s → 0.8 s) at the same cell quality.
+- **The sphere fit's passes (issue 15, second round):** the Gauss–Newton fit made 7–8 passes
+  over the cloud (an algebraic start, then steps that each needed a pass for the step and
+  another for the residuals). It now starts from the fit of every 16th record, each pass both
+  accumulates the 5 × 5 Gram matrix of the rows [u, 1, e] (normal equations and residuals in
+  one matrix product a chunk) and fills in the residuals, and the trimmed refit's first step is
+  the full fit's last normal equations less those of the few records it leaves out (no pass):
+  3 full passes instead of 7–8, 3.4 s instead of 6.6 s on 12.8 M points, within 1e-12 m of
+  SciPy's `least_squares` (`tests/test_fitting.py`).
+- **A strided view's chunk is not a chunk of the file:** the fit of every 16th record (and its
+  own start, every 256th) read its view in chunks of 1 M records, which spanned 16 M and 256 M
+  records of the memory map: the whole 6.5 GB cloud of the 106 M-point scan became resident
+  (6.8 GB peak). `cloud.chunks` now bounds the span in the file, and the trimmed fit gathers
+  its left-out records chunk by chunk (indexing the whole map with them faulted most of it in:
+  the kernel maps 64 KB around each fault). The 106 M-point scan then peaked at 1.56 GB.
+- **A UV sphere's pole is a (V, 256) array:** the mesh part's corner normals gathered each
+  face's neighbours through trimesh's `vertex_faces`, padded to the widest vertex (a pole
+  shared by hundreds of faces): 3.5 GB and 13 s on the 101,120-face part. Grouping faces by
+  their widest corner gives the same sums in the same order with no padding; the mesh run's
+  peak went from 4.95 GB to 1.27 GB.
+- **embreex releases the GIL:** two threads casting halves of 2 M rays took 0.26 s against
+  0.49 s for one call, with the same answers; mesh casts are now split over the cores (a
+  worker process of the parallel mode keeps one thread). Asking Embree for the hit triangles
+  alone (`run` without `output=1`, no per-ray dict of six arrays) and recomputing the distance
+  on the triangle's plane in double precision, as before, took a 90,000-ray cast from 32 to
+  24 ms.
+- **cloud.ply is the scan's file:** the cloud file has carried a fixed 512-byte PLY header from
+  its first byte, its vertex count written on close, so `cloud.ply` is a hard link to it (a
+  copy only across file systems) instead of a 1.6 GB copy (4–5 s of the 750's writing stage).
+- **Start-up:** `MUJOCO_GL=disable` unless the user set it (MuJoCo's import otherwise loads
+  GLFW, ~0.13 s), the viewer imported by its command, `numpy.lib.recfunctions` (which imports
+  `numpy.ma`, ~15 ms) replaced by a strided view: 0.40 s to the first frame with bytecode
+  caches (0.78 s in the first round at load 4–5).
+- **One count of qualified points a cell:** the metrics, `cells.csv`, the picture and the
+  recording each counted them with their own pass over the cloud's quality field; the
+  evaluation now counts them once, chunk by chunk.
 """
 
 
