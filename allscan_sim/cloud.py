@@ -126,10 +126,16 @@ def chunks(cloud: np.ndarray, size: int = CHUNK) -> Iterator[np.ndarray]:
     """Consecutive slices spanning at most ``size`` records of the buffer (a strided view's, such
     as every 16th record, hold fewer); a memory map's pages are released after each
     (``release``), so the resident memory stays flat in the cloud's size."""
+    for _, part in chunks_at(cloud, size):
+        yield part
+
+
+def chunks_at(cloud: np.ndarray, size: int = CHUNK) -> Iterator[tuple[int, np.ndarray]]:
+    """``chunks``, each with the index in ``cloud`` of its first record: (start, slice)."""
     step = abs(cloud.strides[0]) // cloud.itemsize if len(cloud) > 1 else 1
     size = max(1, size // max(1, step))
     for start in range(0, len(cloud), size):
-        yield cloud[start : start + size]
+        yield start, cloud[start : start + size]
         release(cloud)
 
 
@@ -144,10 +150,8 @@ def release(cloud: np.ndarray) -> None:
 def field(cloud: np.ndarray, name: str) -> np.ndarray:
     """One field of every record (P,), gathered chunk by chunk (``chunks``: memory flat)."""
     out = np.empty(len(cloud), dtype=cloud.dtype[name])
-    start = 0
-    for part in chunks(cloud):
+    for start, part in chunks_at(cloud):
         out[start : start + len(part)] = part[name]
-        start += len(part)
     return out
 
 

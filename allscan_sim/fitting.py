@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cloud import CHUNK, chunks, positions, xyz
+from .cloud import CHUNK, chunks_at, positions, xyz
 
 EXCLUDED = 0.003  # share of the points with the largest |residual| left out of the trimmed fit
 
@@ -111,13 +111,8 @@ def _kept(residual: np.ndarray, exclude: float) -> np.ndarray:
 
 def _selected(cloud: np.ndarray, keep: np.ndarray | None):
     """Chunks of ``cloud`` restricted to the records where ``keep`` (None: all)."""
-    start = 0
-    for part in chunks(cloud):
-        if keep is None:
-            yield part
-        else:
-            yield part[keep[start : start + len(part)]]
-        start += len(part)
+    for start, part in chunks_at(cloud):
+        yield part if keep is None else part[keep[start : start + len(part)]]
 
 
 def fit_sphere(
@@ -186,8 +181,7 @@ def _gram(
     equations at (``center``, ``radius``): ``_solve``."""
     gram = np.zeros((5, 5))
     rows = np.empty((5, 0))
-    start = 0
-    for part in chunks(cloud):
+    for start, part in chunks_at(cloud):
         offset = positions(part) - center
         distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
         residual = distance - radius
@@ -196,7 +190,6 @@ def _gram(
         if keep is not None:
             kept = keep[start : start + len(part)]
             offset, distance, residual = offset[kept], distance[kept], residual[kept]
-        start += len(part)
         if rows.shape[1] != len(distance):
             rows = np.empty((5, len(distance)))
         np.divide(offset.T, distance, out=rows[:3])
@@ -231,11 +224,9 @@ def radial_residual_values(cloud: np.ndarray, center: np.ndarray, radius: float)
     """|p - c| - r (P,) of every record (m), computed in chunks, kept as float32 (4 bytes a
     point; residuals of micrometres keep 1e-13 m)."""
     out = np.empty(len(cloud), dtype=np.float32)
-    start = 0
-    for part in chunks(cloud):
+    for start, part in chunks_at(cloud):
         offset = xyz(part) - center
         out[start : start + len(part)] = np.sqrt(np.einsum("ij,ij->i", offset, offset)) - radius
-        start += len(part)
     return out
 
 
@@ -285,10 +276,8 @@ def plane_fits(cloud: np.ndarray, *, exclude: float = EXCLUDED) -> PlaneFits:
 
     def residuals(point: np.ndarray, normal: np.ndarray) -> np.ndarray:
         out = np.empty(len(cloud), dtype=np.float32)
-        start = 0
-        for part in chunks(cloud):
+        for start, part in chunks_at(cloud):
             out[start : start + len(part)] = (xyz(part) - point) @ normal
-            start += len(part)
         return out
 
     point, normal = fit_plane(cloud)

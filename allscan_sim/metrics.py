@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from . import motion
-from .cloud import CHUNK, chunks, field, xyz
+from .cloud import chunks_at, field, xyz
 from .coverage import COVERED, CoverageRule, Holes, Samples
 from .deviation import Deviation
 from .fitting import SphereFits
@@ -55,7 +55,7 @@ NEAREST_WAYPOINTS = 3  # waypoints named with each hole
 def locate_cloud(target: TargetCells, cloud: np.ndarray) -> np.ndarray:
     """The target cell of every record (P,) int32, -1 outside the target (in chunks)."""
     out = np.empty(len(cloud), dtype=np.int32)
-    for start, chunk in zip(range(0, len(cloud), CHUNK), chunks(cloud), strict=True):
+    for start, chunk in chunks_at(cloud):
         out[start : start + len(chunk)] = target.locate(xyz(chunk))
     return out
 
@@ -64,7 +64,7 @@ def qualified_counts(target: TargetCells, cloud: np.ndarray, point_cells: np.nda
     """Qualified records (quality 0) per target cell (M,), from each record's cell
     (``locate_cloud``; -1 outside), in chunks."""
     counts = np.zeros(len(target), dtype=np.int64)
-    for start, chunk in zip(range(0, len(cloud), CHUNK), chunks(cloud), strict=True):
+    for start, chunk in chunks_at(cloud):
         cells = point_cells[start : start + len(chunk)]
         counts += np.bincount(cells[(chunk["quality"] == 0) & (cells >= 0)], minlength=len(target))
     return counts

@@ -23,7 +23,7 @@ import numpy as np
 
 from . import junit, picture, report
 from .acceptance import AcceptanceResult
-from .cloud import CHUNK, chunks, write_ply
+from .cloud import chunks_at, write_ply
 from .errors import AllscanError
 from .pipeline import Run
 from .planning import WAYPOINT_STATUSES
@@ -187,8 +187,8 @@ def write_cells_csv(path: Path, run: Run) -> None:
     points = np.bincount(cells[inside], minlength=m)
     qualified = run.qualified_per_cell
     total, squares = np.zeros(m), np.zeros(m)
-    for start, chunk in zip(range(0, len(cloud), CHUNK), chunks(cloud), strict=True):  # memory flat
-        c = cells[start : start + CHUNK]
+    for start, chunk in chunks_at(cloud):  # memory flat
+        c = cells[start : start + len(chunk)]
         d = np.asarray(chunk["deviation_mm"], dtype=float)[c >= 0]
         total += np.bincount(c[c >= 0], d, minlength=m)
         squares += np.bincount(c[c >= 0], d * d, minlength=m)
