@@ -120,9 +120,9 @@ Measured with cProfile / line_profiler on the default scenario (numbers from thi
   its first byte, its vertex count written on close, so `cloud.ply` is a hard link to it (a
   copy only across file systems) instead of a 1.6 GB copy (4–5 s of the 750's writing stage).
 - **Start-up:** `MUJOCO_GL=disable` unless the user set it (MuJoCo's import otherwise loads
-  GLFW, ~0.13 s), the viewer imported by its command, `numpy.lib.recfunctions` (which imports
-  `numpy.ma`, ~15 ms) replaced by a strided view: 0.40 s to the first frame with bytecode
-  caches (0.78 s in the first round at load 4–5).
+  GLFW: 36 ms on a quiet machine, 0.13 s at load 4–5), the viewer imported by its command,
+  `numpy.lib.recfunctions` (which imports `numpy.ma`, ~15 ms) replaced by a strided view: 0.36–0.40 s
+  to the first frame with bytecode caches (0.78 s in the first round at load 4–5).
 - **One count of qualified points a cell:** the metrics, `cells.csv`, the picture and the
   recording each counted them with their own pass over the cloud's quality field; the
   evaluation now counts them once, chunk by chunk.
@@ -1094,6 +1094,8 @@ def bench_targets(size: int, repeat: int) -> str:
     peak memory of a 100-million-point scan, the recording of a dense scan, the start-up before
     the first frame, the ray stage against Embree and Open3D on the same rays; the coarse and
     default presets' factors for reference."""
+    from allscan_sim.scenario import Scenario
+
     dense = "metrascan_750" if size else "coarse"
     quick = {} if size else {"path.beta_max_deg": 15.0, "target.beta_max_deg": 15.0}
     rows, notes = [], []
@@ -1101,6 +1103,11 @@ def bench_targets(size: int, repeat: int) -> str:
     def verdict(name: str, value: str, ratio: float, ok: bool) -> None:
         rows.append(f"| {name} | {value} | {ratio:.2f} | {'met' if ok else '**not met**'} |")
         print(rows[-1], *notes[-1:], file=sys.stderr, flush=True)  # partial results as they come
+
+    def factor_verdict(name: str, run: dict, target: float) -> None:
+        factor = run["metrics"]["total_time_s"] / run["wall"]
+        label = f"{name}: real-time factor, whole process"
+        verdict(label, f"{factor:.2f}", factor / target, factor >= target)
 
     # Start-up: process start to the first frame's cast (imports, scenario, cell, plan).
     with tempfile.TemporaryDirectory() as tmp:
@@ -1123,20 +1130,11 @@ def bench_targets(size: int, repeat: int) -> str:
 
     sphere = measure_process(scenario_text(dense, quick))
     m = sphere["metrics"]
-    factor = m["total_time_s"] / sphere["wall"]
-    verdict(
-        f"{dense} on the default sphere: real-time factor, whole process",
-        f"{factor:.2f}",
-        factor / 10,
-        factor >= 10,
-    )
-    both = measure_process(scenario_text(dense, quick), "--workers", "2")
-    factor2 = both["metrics"]["total_time_s"] / both["wall"]
-    verdict(
-        f"{dense} on the default sphere: real-time factor, whole process, `--workers 2`",
-        f"{factor2:.2f}",
-        factor2 / 10,
-        factor2 >= 10,
+    factor_verdict(f"{dense} on the default sphere", sphere, 10)
+    factor_verdict(
+        f"{dense} on the default sphere, `--workers 2`",
+        measure_process(scenario_text(dense, quick), "--workers", "2"),
+        10,
     )
     notes.append(
         f"- {dense} on the default sphere: {m['points']:,} points, {m['frames']:,} frames, "
@@ -1156,13 +1154,7 @@ def bench_targets(size: int, repeat: int) -> str:
     faces = int(files.pop("faces"))
     mesh = measure_process(text, files=files)
     m = mesh["metrics"]
-    factor = m["total_time_s"] / mesh["wall"]
-    verdict(
-        f"{dense} on a {faces:,}-face mesh part: real-time factor, whole process",
-        f"{factor:.2f}",
-        factor / 3,
-        factor >= 3,
-    )
+    factor_verdict(f"{dense} on a {faces:,}-face mesh part", mesh, 3)
     notes.append(
         f"- {dense} on the {faces:,}-face mesh: {m['points']:,} points in {mesh['wall']:.1f} s (rays "
         f"{m['wall_time_s']['rays']:.1f} s, metrics {m['wall_time_s']['metrics']:.1f} s), "
@@ -1170,7 +1162,8 @@ def bench_targets(size: int, repeat: int) -> str:
     )
 
     # 100 million points: the dense preset at four times its frame rate (the frames four times closer).
-    rate = 4 * 5.399 if size else 30.0
+    scanner = Scenario.load().with_values({"scanner.model": dense}).build().scanner
+    rate = (4 if size else 1) * scanner.frame_rate
     big = measure_process(
         scenario_text(dense, {"scanner.frame_rate_hz": rate, **quick}),
         "--no-rrd",

@@ -3,9 +3,7 @@ and the comparison writes its table into a markdown file."""
 
 from __future__ import annotations
 
-import numpy as np
-import trimesh
-from test_scripts import SCRIPTS, run_script
+from test_scripts import assert_regenerated, run_script
 
 
 def test_make_comparison_parts_regenerates_the_committed_bracket(tmp_path):
@@ -13,11 +11,7 @@ def test_make_comparison_parts_regenerates_the_committed_bracket(tmp_path):
         "make_comparison_parts.py", "--out", str(tmp_path), "--only", "bracket", "--no-decompose"
     )
     assert result.returncode == 0, result.stderr
-    fresh = trimesh.load(tmp_path / "bracket.stl")
-    committed = trimesh.load(SCRIPTS.parent / "scenarios" / "parts" / "bracket.stl")
-    assert fresh.is_watertight
-    np.testing.assert_allclose(fresh.vertices, committed.vertices, atol=1e-4)
-    np.testing.assert_array_equal(fresh.faces, committed.faces)
+    assert_regenerated(tmp_path / "bracket.stl", "bracket.stl")
 
 
 def test_compare_planners_quick_writes_its_section(tmp_path):

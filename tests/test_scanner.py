@@ -182,9 +182,12 @@ def test_noise_is_seeded_per_frame():
 
 
 # embreex is a dependency where it has wheels (pyproject.toml's marker): there it must load.
-@pytest.mark.skipif(
+needs_embree = pytest.mark.skipif(
     platform.machine() not in ("x86_64", "AMD64", "arm64"), reason="embreex has no wheel for this platform"
 )
+
+
+@needs_embree
 def test_embree_part_rays_equal_mujoco_mesh_rays(rng):
     """Mesh parts are cast with Embree: ray by ray it agrees with MuJoCo's own mesh rays."""
     assert embree.available()
@@ -209,7 +212,7 @@ def test_embree_part_rays_equal_mujoco_mesh_rays(rng):
     assert part_hits > 800
 
 
-@pytest.mark.skipif(not embree.available(), reason="embreex has no wheel for this platform")
+@needs_embree
 def test_embree_casts_split_over_threads_equal_one_thread(rng, monkeypatch):
     """A large cast is split over the cores' threads: the same faces and distances, bit for bit,
     as one call on one thread (a worker process's)."""

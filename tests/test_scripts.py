@@ -43,16 +43,22 @@ def test_bench_quick_runs_and_writes_markdown(tmp_path):
     assert "## Kinematics" in text and "py-opw-kinematics" in text and "cores usable" in text
 
 
-def test_make_parts_regenerates_the_committed_hub(tmp_path):
-    result = run_script("make_parts.py", "--out", str(tmp_path))
-    assert result.returncode == 0, result.stderr
+def assert_regenerated(fresh_path: Path, name: str) -> None:
+    """The mesh a script wrote at ``fresh_path`` is the committed ``scenarios/parts/<name>``:
+    watertight, the same faces, vertices within 1e-4 of its units (STL keeps float32)."""
     import trimesh
 
-    fresh = trimesh.load(tmp_path / "hub.stl")
-    committed = trimesh.load(SCRIPTS.parent / "scenarios" / "parts" / "hub.stl")
+    fresh = trimesh.load(fresh_path)
+    committed = trimesh.load(SCRIPTS.parent / "scenarios" / "parts" / name)
     assert fresh.is_watertight
     np.testing.assert_allclose(fresh.vertices, committed.vertices, atol=1e-4)
     np.testing.assert_array_equal(fresh.faces, committed.faces)
+
+
+def test_make_parts_regenerates_the_committed_hub(tmp_path):
+    result = run_script("make_parts.py", "--out", str(tmp_path))
+    assert result.returncode == 0, result.stderr
+    assert_regenerated(tmp_path / "hub.stl", "hub.stl")
 
 
 def test_make_scene_regenerates_the_committed_scene(tmp_path):
